@@ -1,0 +1,27 @@
+# Two commands on a fresh clone: `make train` and `make test`.
+# VENV may point outside the clone (CI keeps one under ~/.cache); every run still does the pip install step.
+VENV ?= .venv
+PY := $(VENV)/bin/python
+ARGS ?=
+
+.PHONY: install train test lint bench clean-cache
+
+$(PY):
+	python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+
+install: $(PY)
+	$(PY) -m pip install -q -e '.[dev]'
+
+train: install
+	$(PY) train.py $(ARGS)
+
+test: install
+	$(PY) -m pytest -q $(ARGS)
+
+lint: install
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+
+clean-cache:
+	rm -rf .cache/features

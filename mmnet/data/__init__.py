@@ -1,0 +1,1 @@
+"""Data layer: on-disk layouts, synthetic generators, features, cache, folds and datamodules."""

@@ -1,0 +1,165 @@
+"""Cross-validation folds that keep whole groups (objects, subjects) out of training.
+
+Object-based k-fold for CY101 (Tatiya & Sinapov, ICRA 2019), :func:`object_folds`:
+
+- every category has exactly ``k`` objects (5 in CY101); sort each category's objects alphabetically;
+- fold ``i`` **tests** the ``i``-th object of every category (fold 0 tests ``ball_base``,
+  ``basket_cylinder``, ..., ``weight_1``: the published fold lists);
+- fold ``i`` **validates** on the ``((i + 1) mod k)``-th object of every category, so that each object
+  is the validation object of exactly one fold and the test object of exactly one other;
+- the remaining ``k - 2`` objects of every category train (3 of 5 in CY101).
+
+The paper trains on all 4 non-test objects and has no validation split; its public code picks what it
+reports on the test fold. Here model selection (early stopping, best checkpoint) sees only the
+validation object, so a test object is never seen in training or model selection.
+
+Group k-fold for other datasets (subjects of the cereal recordings), :func:`group_folds`: the sorted
+distinct groups are dealt round-robin to ``k`` fold-groups (group ``j`` goes to fold-group ``j mod k``);
+fold ``i`` tests fold-group ``i``, validates on fold-group ``(i + 1) mod k`` and trains on the rest.
+
+Rows are recordings: a group appears on as many rows as it has recordings (executions, trials), and
+all rows of a group fall in the same split.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Fold:
+    """One round of cross-validation.
+
+    Attributes:
+        index: the fold number, 0-based.
+        train: ``[N_train]`` sorted int row indices of the training recordings.
+        val: ``[N_val]`` sorted int row indices of the validation recordings (model selection).
+        test: ``[N_test]`` sorted int row indices of the test recordings.
+        train_groups: sorted names of the groups (objects, subjects) on the training rows.
+        val_groups: sorted names of the validation groups.
+        test_groups: sorted names of the test groups.
+    """
+
+    index: int
+    train: np.ndarray
+    val: np.ndarray
+    test: np.ndarray
+    train_groups: tuple[str, ...]
+    val_groups: tuple[str, ...]
+    test_groups: tuple[str, ...]
+
+    def __post_init__(self) -> None:
+        splits = {"train": self.train, "val": self.val, "test": self.test}
+        for name, rows in splits.items():
+            if rows.ndim != 1 or not np.issubdtype(rows.dtype, np.integer):
+                raise ValueError(
+                    f"Fold {self.index}: {name} must be a 1-D integer array, got "
+                    f"{rows.dtype} of shape {rows.shape}"
+                )
+            if rows.size and np.any(np.diff(rows) <= 0):
+                raise ValueError(f"Fold {self.index}: {name} rows must be sorted and distinct")
+        names = list(splits)
+        groups = {"train": self.train_groups, "val": self.val_groups, "test": self.test_groups}
+        for i, a in enumerate(names):
+            for b in names[i + 1 :]:
+                rows = np.intersect1d(splits[a], splits[b])
+                shared = sorted(set(groups[a]) & set(groups[b]))
+                if rows.size or shared:
+                    raise ValueError(
+                        f"Fold {self.index}: {a} and {b} overlap in rows {rows[:5].tolist()} "
+                        f"and groups {shared[:5]}; the splits must be disjoint"
+                    )
+
+
+def object_folds(objects: Sequence[str], categories: Sequence[str], k: int = 5) -> list[Fold]:
+    """Object-based k-fold cross-validation of CY101 (see the module docstring for the fold rules).
+
+    Args:
+        objects: ``[N]`` object name of each recording (``ball_base``); objects repeat across executions.
+        categories: ``[N]`` category of each recording (``ball``).
+        k: the number of folds, which must equal the number of objects in every category.
+
+    Returns:
+        ``k`` folds; fold ``i`` tests the ``i``-th object (alphabetical) of every category.
+
+    Raises:
+        ValueError: when the columns differ in length, ``k < 3``, an object is listed under two categories,
+            or a category does not have exactly ``k`` objects (the message names the category).
+    """
+    if len(objects) != len(categories):
+        raise ValueError(f"objects has {len(objects)} rows but categories has {len(categories)}")
+    if k < 3:
+        raise ValueError(
+            f"object_folds needs k >= 3 (one test, one validation and at least one training "
+            f"object per category), got k={k}"
+        )
+    if not objects:
+        raise ValueError("object_folds got no recordings")
+    category_of: dict[str, str] = {}
+    for obj, cat in zip(objects, categories, strict=True):
+        if category_of.setdefault(obj, cat) != cat:
+            raise ValueError(
+                f"object {obj!r} is listed under two categories, {category_of[obj]!r} and {cat!r}"
+            )
+    members: dict[str, list[str]] = {}
+    for obj, cat in sorted(category_of.items()):
+        members.setdefault(cat, []).append(obj)
+    for cat, objs in sorted(members.items()):
+        if len(objs) != k:
+            raise ValueError(
+                f"category {cat!r} has {len(objs)} objects {objs}, expected {k}: object-based "
+                f"{k}-fold cross-validation holds out one object of every category per fold"
+            )
+    ordered = [members[cat] for cat in sorted(members)]
+    return [
+        _fold(i, objects, [objs[i] for objs in ordered], [objs[(i + 1) % k] for objs in ordered])
+        for i in range(k)
+    ]
+
+
+def group_folds(groups: Sequence[str], k: int) -> list[Fold]:
+    """Group k-fold cross-validation (by subject, ...) by the round-robin rule of the module docstring.
+
+    Args:
+        groups: ``[N]`` group name of each recording (a subject id); groups repeat across recordings.
+        k: the number of folds, at least 3 and at most the number of distinct groups.
+
+    Returns:
+        ``k`` folds; fold ``i`` tests the groups at positions ``i, i + k, i + 2k, ...`` of the sorted groups.
+
+    Raises:
+        ValueError: when there are fewer than 3 distinct groups, ``k < 3`` or ``k`` exceeds the number
+            of groups.
+    """
+    distinct = sorted(set(groups))
+    if len(distinct) < 3:
+        raise ValueError(
+            f"group_folds needs at least 3 distinct groups (train, validation, test), "
+            f"got {len(distinct)}: {distinct}"
+        )
+    if not 3 <= k <= len(distinct):
+        raise ValueError(
+            f"group_folds needs 3 <= k <= {len(distinct)} (the number of distinct groups), got k={k}"
+        )
+    dealt = [distinct[j::k] for j in range(k)]
+    return [_fold(i, groups, dealt[i], dealt[(i + 1) % k]) for i in range(k)]
+
+
+def _fold(index: int, groups: Sequence[str], test: Sequence[str], val: Sequence[str]) -> Fold:
+    """The fold that tests the rows of the ``test`` groups, validates on ``val`` and trains on the rest."""
+    test_set, val_set = set(test), set(val)
+    is_test = np.array([g in test_set for g in groups], dtype=bool)
+    is_val = np.array([g in val_set for g in groups], dtype=bool)
+    is_train = ~(is_test | is_val)
+    return Fold(
+        index=index,
+        train=np.flatnonzero(is_train),
+        val=np.flatnonzero(is_val),
+        test=np.flatnonzero(is_test),
+        train_groups=tuple(sorted(set(groups) - test_set - val_set)),
+        val_groups=tuple(sorted(val)),
+        test_groups=tuple(sorted(test)),
+    )

@@ -1,0 +1,1 @@
+"""Generators that write synthetic datasets in the real datasets' on-disk layouts."""
