@@ -1,4 +1,4 @@
-"""Preprocessed features of one (dataset, behavior, feature config): what the cache holds and the datamodules read."""
+"""Preprocessed features of one (dataset, behavior, feature config): what the cache holds."""
 
 from __future__ import annotations
 

@@ -103,8 +103,9 @@ def _carried(t, props, x0, z_of_t, x_of_t=None) -> dict[str, np.ndarray]:
     x = np.full(n, x0) if x_of_t is None else x_of_t
     state["obj"] = np.stack([x, z_of_t], axis=1)
     state["held"] = np.ones(n)
-    state["aperture"] = np.full(n, props.width_m)
-    state["grip_force"] = np.full(n, 12.0)
+    grip_n = 12.0
+    state["aperture"] = np.full(n, props.width_m - min(grip_n / props.stiffness_n_per_m, 0.3 * props.width_m))
+    state["grip_force"] = np.full(n, grip_n)
     gripper = np.stack([x, z_of_t + 0.5 * props.height_m], axis=1)
     return state | {"gripper": gripper}
 

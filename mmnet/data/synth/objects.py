@@ -322,7 +322,7 @@ def draw_object(name: str, rng: np.random.Generator) -> ObjectProps:
         colour=colour,
         texture=proto.texture,
         texture_scale=float(rng.uniform(0.6, 1.6)),
-        mass_kg=_lognormal(rng, proto.mass_kg, 0.3),
+        mass_kg=_lognormal(rng, proto.mass_kg, 0.2),
         stiffness_n_per_m=_lognormal(rng, proto.stiffness_n_per_m, 0.35),
         friction=float(np.clip(proto.friction + rng.normal(0, 0.08), 0.1, 1.2)),
         restitution=float(np.clip(restitution, 0.02, 0.9)),

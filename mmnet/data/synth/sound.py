@@ -83,11 +83,11 @@ def phisem(props: ObjectProps, energy_in: np.ndarray, rng: np.random.Generator) 
     f = freq * (1.0 + rng.normal(0.0, 0.05))
     a1, a2 = -2.0 * radius * np.cos(2 * np.pi * f / AUDIO_RATE_HZ), radius**2
     grains = signal.lfilter([1.0, 0.0, -1.0], [1.0, a1, a2], x)
-    return gain * 0.02 * signal.fftconvolve(grains, container_ir(props, rng))[: len(energy_in)]
+    return gain * 0.004 * signal.fftconvolve(grains, container_ir(props, rng))[: len(energy_in)]
 
 
 def liquid(props: ObjectProps, agitation: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Slosh (low-passed noise following the motion) plus Minnaert bubbles; ``agitation`` ``[N]`` in [0, ~1]."""
+    """Slosh (low-passed noise following the motion), Minnaert bubbles; ``agitation`` ``[N]`` in [0, ~1]."""
     n = len(agitation)
     sos = signal.butter(2, 500.0, "low", fs=AUDIO_RATE_HZ, output="sos")
     space = 1.0 - props.fill

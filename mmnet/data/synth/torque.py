@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import signal
 
-from mmnet.data.synth.motion import RATE_HZ, Motion
+from mmnet.data.synth.motion import OPEN_M, RATE_HZ, Motion
 
 N_JOINTS = 7
 G = 9.81
@@ -35,6 +35,8 @@ INERTIA = np.array([0.4, 0.6, 0.15, 0.3, 0.05, 0.04, 0.01])
 VISCOUS = np.array([0.8, 1.0, 0.4, 0.6, 0.2, 0.15, 0.05])
 LEVER = np.array([0.10, 0.55, 0.08, 0.32, 0.05, 0.10, 0.0])
 """Lever arm of a vertical force at the gripper about each joint at the reference pose, metres."""
+FINGER_SPRING = 3.0
+"""Return-spring stiffness of the fingers, N m per metre of opening."""
 
 
 def joint_angles(motion: Motion) -> np.ndarray:
@@ -61,8 +63,9 @@ def behavior_torques(
     lever_z = LEVER * np.cos(q - Q0)
     lever_x = LEVER * np.sin(q - Q0 + 0.6)
     contact = lever_z * fz[:, None] + lever_x * fx[:, None]
-    contact[:, 6] += 0.02 * motion.grip_force
-    bias = rng.normal(0.0, 0.08, N_JOINTS)
+    # the finger joint feels the squeeze and the return spring of fingers held apart by the object
+    contact[:, 6] += 0.02 * motion.grip_force + FINGER_SPRING * (OPEN_M - motion.aperture)
+    bias = rng.normal(0.0, 0.05, N_JOINTS)
     drift = signal.lfilter([0.002], [1.0, -0.998], rng.standard_normal((len(motion.t), N_JOINTS)), axis=0)
     noise = rng.normal(0.0, noise_nm, (len(motion.t), N_JOINTS))
     return (arm + contact + bias + 2.0 * drift + noise).astype(np.float32)

@@ -1,0 +1,2 @@
+name: drop
+folder: low_drop

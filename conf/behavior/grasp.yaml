@@ -1,0 +1,2 @@
+name: grasp
+folder: grasp

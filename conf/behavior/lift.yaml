@@ -1,0 +1,2 @@
+name: lift
+folder: lift_slow

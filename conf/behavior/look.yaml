@@ -1,0 +1,2 @@
+name: look
+folder: look

@@ -1,0 +1,2 @@
+name: poke
+folder: poke

@@ -1,0 +1,2 @@
+name: press
+folder: crush

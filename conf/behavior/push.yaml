@@ -1,0 +1,2 @@
+name: push
+folder: push

@@ -1,0 +1,2 @@
+name: shake
+folder: shake

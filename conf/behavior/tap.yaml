@@ -1,0 +1,2 @@
+name: tap
+folder: tap

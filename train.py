@@ -1,0 +1,17 @@
+"""Train: ``python train.py behavior=shake`` (see ``python train.py --help`` for the groups)."""
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig
+
+import mmnet.config  # noqa: F401  (registers the schemas)
+from mmnet.run import train
+
+
+@hydra.main(version_base="1.3", config_path="conf", config_name="train")
+def main(cfg: DictConfig) -> None:
+    train(cfg, HydraConfig.get().runtime.output_dir)
+
+
+if __name__ == "__main__":
+    main()
