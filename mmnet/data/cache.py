@@ -104,7 +104,10 @@ class FeatureCache:
         recordings = tuple(r for r in index.recordings if r.behavior == behavior.name)
         fingerprint = data_fingerprint(recordings)
         meta_path = path / "meta.json"
-        if meta_path.is_file() and json.loads(meta_path.read_text()).get("fingerprint") == fingerprint:
+        meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+        if meta.get("fingerprint") == fingerprint:
+            # an entry built with on_bad=skip left recordings out: that must not pass silently under "error"
+            triage([Problem(**p) for p in meta["skipped"]], on_bad)
             log.info("feature cache hit: %s", path)
         else:
             if meta_path.is_file():

@@ -39,7 +39,7 @@ def _segments(x: np.ndarray, n: int) -> np.ndarray:
 def pooled(features: FeatureSet, modality: str, chunk: int = 64) -> np.ndarray:
     """Fixed-size summary of each row's stream: ``[N, D]`` float32.
 
-    Vision: frames block-averaged to 9x12 RGB, their mean and standard deviation over time.
+    Vision: the mean frame block-averaged to 18x24 RGB, and the standard deviation over time at 9x12.
     Audio: per (channel, mel band) mean and standard deviation over time.
     Haptic: per joint mean, standard deviation, range, and means over 8 time segments.
     """
@@ -49,8 +49,9 @@ def pooled(features: FeatureSet, modality: str, chunk: int = 64) -> np.ndarray:
         x = np.asarray(array[start : start + chunk], dtype=np.float32)
         if modality == "vision":
             n, t, c, h, w = x.shape
-            small = x.reshape(n, t, c, 9, h // 9, 12, w // 12).mean(axis=(4, 6)).reshape(n, t, -1) / 255.0
-            out.append(np.concatenate([small.mean(axis=1), small.std(axis=1)], axis=1))
+            fine = x.reshape(n, t, c, 18, h // 18, 24, w // 24).mean(axis=(4, 6)) / 255.0
+            coarse = fine.reshape(n, t, c, 9, 2, 12, 2).mean(axis=(4, 6)).reshape(n, t, -1)
+            out.append(np.concatenate([fine.mean(axis=1).reshape(n, -1), coarse.std(axis=1)], axis=1))
         elif modality == "audio":
             flat = x.reshape(x.shape[0], -1, x.shape[-1])
             out.append(np.concatenate([flat.mean(-1), flat.std(-1)], axis=1))

@@ -147,16 +147,13 @@ def find_recordings(root: Path, behaviors: list[Behavior]) -> tuple[list[Recordi
     sides: dict[tuple[str, int, int, str], dict[str, Path]] = defaultdict(dict)
     tops = [("rc", rc_data)] if rc_data.is_dir() else []
     tops += [("vision", part) for part in vision_parts]
-    bad_objects: set[str] = set()
     for side, top in tops:
         for object_dir in _object_dirs(top):
             name = object_dir.name
             if name == NO_OBJECT:
                 continue
             if category_of(name) is None:
-                if name not in bad_objects:
-                    bad_objects.add(name)
-                    problems.append(Problem(name, object_dir, "an object folder named <category>_<name>"))
+                problems.append(Problem(name, object_dir, "an object folder named <category>_<name>"))
                 continue
             for (trial, execution), exec_dir in _executions(object_dir).items():
                 for behavior_dir in sorted(p for p in exec_dir.iterdir() if p.is_dir()):
@@ -199,10 +196,9 @@ def find_recordings(root: Path, behaviors: list[Behavior]) -> tuple[list[Recordi
                 positions,
             )
         )
-        if vision_dir is None:
-            problems.append(
-                Problem(rec_id, root / "vision_data_part*" / rec_id, "a folder of *.jpg frames", "missing")
-            )
+        if not frames:
+            where = vision_dir if vision_dir is not None else root / "vision_data_part*" / rec_id
+            problems.append(Problem(rec_id, where, "a folder of *.jpg frames", "missing"))
         if rc_dir is None and set(behavior.modalities) & {"audio", "haptic"}:
             problems.append(
                 Problem(rec_id, rc_data / rec_id, "a folder with hearing/ and proprioception/", "missing")
@@ -244,14 +240,9 @@ def validate(recording: Recording, behavior: Behavior) -> tuple[Recording, list[
     def problem(path: Path, expected: str, kind: str = "invalid") -> None:
         problems.append(Problem(recording.id, path, expected, kind))  # type: ignore[arg-type]
 
-    if "vision" in behavior.modalities and recording.frames:
-        for frame in recording.frames:
-            if not _jpeg_complete(frame):
-                problem(frame, "a complete JPEG image (SOI ... EOI markers)")
-    elif "vision" in behavior.modalities:
-        problem(
-            recording.frames[0].parent if recording.frames else Path(recording.id), "*.jpg frames", "missing"
-        )
+    for frame in recording.frames:  # a recording without frames was reported by find_recordings
+        if not _jpeg_complete(frame):
+            problem(frame, "a complete JPEG image (SOI ... EOI markers)")
 
     audio_rate = audio_duration = haptic_rate = haptic_duration = None
     if "audio" in behavior.modalities and recording.torques is not None:

@@ -275,10 +275,10 @@ def _tap(t, d, props, x0, rng):
     gripper = path(t, waypoints)
     state = _blank(len(t), x0)
     contacts = [(0.28 * d + (i + 0.4) * period) for i in range(n_taps)]
-    impacts = [(c, 0.25) for c in contacts]
+    impacts = [(c, 0.5) for c in contacts]
     # each tap is a short contact pulse: a spring of the object's stiffness against the gripper's mass
     pulse_s = np.pi * np.sqrt(0.5 / props.stiffness_n_per_m)
-    peak = 0.25 * np.sqrt(0.5 * props.stiffness_n_per_m)
+    peak = 0.5 * np.sqrt(0.5 * props.stiffness_n_per_m)
     for c in contacts:
         on = (t >= c) & (t < c + pulse_s)
         state["force"][on, 1] += peak * np.sin(np.pi * (t[on] - c) / pulse_s)

@@ -308,7 +308,7 @@ def draw_object(name: str, rng: np.random.Generator) -> ObjectProps:
     colour = _named(name, NAMED_COLOURS) or proto.colours[int(rng.integers(len(proto.colours)))]
     colour = tuple(int(np.clip(c + rng.normal(0, 18), 0, 255)) for c in colour)
     width = _lognormal(rng, proto.width_m, 0.15)
-    height = _lognormal(rng, proto.height_m, 0.15)
+    height = width if proto.shape == "sphere" else _lognormal(rng, proto.height_m, 0.15)
     fill = float(np.clip(proto.fill + rng.normal(0, 0.1), 0.0, 0.98)) if contents else 0.0
     damping = 0.25 if contents in DENSE else 1.0 - 0.5 * fill
     modes = draw_modes(material, max(width, height), damping, rng)

@@ -199,7 +199,7 @@ def behavior_frames(
     motion: Motion, props: ObjectProps | None, frame_times_s: np.ndarray, rng: np.random.Generator
 ) -> list[np.ndarray]:
     """Render BGR uint8 frames ``[240, 320, 3]`` at ``frame_times_s``."""
-    light = rng.uniform(0.8, 1.15) * rng.uniform(0.93, 1.07, 3)
+    light = rng.uniform(0.85, 1.1) * rng.uniform(0.96, 1.04, 3)
     shift = rng.normal(0.0, 2.0, 2)
     background = _background(light, rng)
     sprite = object_sprite(props, light, rng) if props is not None else None

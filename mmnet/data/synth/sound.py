@@ -16,6 +16,7 @@ from mmnet.data.synth.objects import CONTENTS, LIQUIDS, ObjectProps
 
 AUDIO_RATE_HZ = 44100
 LN1000 = np.log(1000.0)
+MIC_NOISE_RMS = 0.0015
 
 
 def _envelope(motion: Motion, values: np.ndarray, n: int, offset_s: float) -> np.ndarray:
@@ -129,8 +130,8 @@ def behavior_audio(
             agitation = np.clip(accel / 20.0, 0.0, 1.5)
             out += liquid(props, _envelope(motion, agitation, n, offset_s), rng)
         crush = _envelope(motion, motion.deform_rate, n, offset_s) * props.brittleness
-        crackles = np.flatnonzero(rng.random(n) < np.clip(crush * 40.0, 0, 0.05))
-        for start in crackles[:300]:
+        crackles = np.flatnonzero(rng.random(n) < np.clip(crush * 10.0, 0, 0.01))
+        for start in crackles[:60]:
             _add_at(out, int(start), 0.2 * modal_response(props, rng.uniform(0.01, 0.05), rng, strike))
         slide = _envelope(motion, motion.slide_speed, n, offset_s)
         if slide.max() > 0:
@@ -145,4 +146,5 @@ def behavior_audio(
     whine = sum(np.sin(k * phase) / k for k in (1, 2, 3))
     motor = motor_level * (0.2 + load) * (0.6 * whine + rng.standard_normal(n))
     room = room_level * signal.lfilter([1.0], [1.0, -0.97], rng.standard_normal(n)) * 0.2
-    return (out + motor + room).astype(np.float32)
+    microphone = MIC_NOISE_RMS * rng.standard_normal(n)  # the capsule's and preamplifier's own hiss
+    return (out + motor + room + microphone).astype(np.float32)
