@@ -4,17 +4,25 @@ defaults:
   - task: categorize
   - data: cy101_synth
   - behavior: shake
+  - model: fusion
   - cv: object5
+  - optim: adam
+  - trainer: default
+  - callbacks: default
   - _self_
+  - experiment: null
 
 seed: 0
 cache_dir: .cache/features   # preprocessed features, reused across runs
 workers: 0                   # processes for generation and features; 0 = one per core
 progress: true
+output_dir: ${hydra:runtime.output_dir}
+eval:
+  time_steps: 10             # test predictions also at 10%, 20%, ... 100% of the interaction
 
 hydra:
   run:
-    dir: outputs/${task.name}/${data.name}/${behavior.name}/${now:%Y-%m-%d_%H-%M-%S}
+    dir: outputs/${task.name}/${data.name}/${model.name}/${behavior.name}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:
     dir: multirun/${task.name}/${data.name}/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra:job.num}_${behavior.name}
+    subdir: ${hydra:job.num}_${model.name}_${behavior.name}

@@ -6,9 +6,12 @@ The top-level schema types every group, so a misspelt key (``data.roott=...``) f
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
+
+from mmnet.data.features import ExplorationFeatures
 
 
 @dataclass
@@ -22,19 +25,6 @@ class SynthConfig:
 
 
 @dataclass
-class FeaturesConfig:
-    """Paper 002's pre-processing (`mmnet.data.features.ExplorationFeatures`)."""
-
-    video_width: int = 120
-    video_height: int = 90
-    n_mels: int = 60
-    n_fft: int = 1024
-    hop_length: int = 512
-    audio_frames_per_video_frame: int = 5
-    haptic_rate_hz: float = 50.0
-
-
-@dataclass
 class DataConfig:
     """A dataset: which layout reader, where it lives, and how to treat bad input."""
 
@@ -43,7 +33,7 @@ class DataConfig:
     root: str = MISSING
     on_bad: str = "error"
     generate: SynthConfig | None = None
-    features: FeaturesConfig = field(default_factory=FeaturesConfig)
+    features: ExplorationFeatures = field(default_factory=ExplorationFeatures)
     batch_size: int = 5
     num_workers: int = 0
     pin_memory: bool = False
@@ -67,6 +57,79 @@ class CVConfig:
 
 
 @dataclass
+class VisionModelConfig:
+    """TT-GRU over frames; ``in_factors`` null factors 3*H*W into ``len(hidden_factors)`` factors."""
+
+    in_factors: list[int] | None = None
+    hidden_factors: list[int] = field(default_factory=lambda: [4, 4, 4, 4])
+    ranks: list[int] = field(default_factory=lambda: [1, 4, 4, 4, 1])
+    dropout: float = 0.0
+
+
+@dataclass
+class CNNModelConfig:
+    dropout: float = 0.0
+
+
+@dataclass
+class ModelConfig:
+    """Encoders per modality and a fusion (`mmnet.models.classifier.build_classifier`).
+
+    ``fusion`` holds ``name`` (single, early, late, learned, gated) and that fusion's options, which the
+    builder checks by name.
+    """
+
+    name: str = "fusion"
+    modalities: list[str] = field(default_factory=lambda: ["vision", "audio", "haptic"])
+    vision: VisionModelConfig = field(default_factory=VisionModelConfig)
+    audio: CNNModelConfig = field(default_factory=CNNModelConfig)
+    haptic: CNNModelConfig = field(default_factory=CNNModelConfig)
+    fusion: Any = field(default_factory=lambda: {"name": "learned"})
+
+
+@dataclass
+class OptimConfig:
+    """Adam; weight decay is the L2 penalty and acts in every update."""
+
+    lr: float = 1e-4
+    weight_decay: float = 0.0
+    label_smoothing: float = 0.0
+
+
+@dataclass
+class TrainerConfig:
+    """Arguments of `lightning.Trainer` that runs each fold."""
+
+    max_epochs: int = 30
+    accelerator: str = "auto"
+    devices: Any = 1
+    strategy: str = "auto"
+    precision: str = "32-true"
+    deterministic: bool = True
+    gradient_clip_val: float | None = None
+    log_every_n_steps: int = 10
+    limit_train_batches: float = 1.0
+
+
+@dataclass
+class EarlyStoppingConfig:
+    enabled: bool = False
+    patience: int = 10
+
+
+@dataclass
+class CallbacksConfig:
+    early_stopping: EarlyStoppingConfig = field(default_factory=EarlyStoppingConfig)
+
+
+@dataclass
+class EvalConfig:
+    """``time_steps`` interaction-time fractions (0.1 .. 1) at which test predictions are also saved."""
+
+    time_steps: int = 10
+
+
+@dataclass
 class TaskConfig:
     name: str = "categorize"
 
@@ -77,6 +140,12 @@ class TrainConfig:
     data: DataConfig = field(default_factory=DataConfig)
     behavior: BehaviorConfig = field(default_factory=BehaviorConfig)
     cv: CVConfig = field(default_factory=CVConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    trainer: TrainerConfig = field(default_factory=TrainerConfig)
+    callbacks: CallbacksConfig = field(default_factory=CallbacksConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    output_dir: str = "outputs/run"
     seed: int = 0
     cache_dir: str = ".cache/features"
     workers: int = 0

@@ -1,9 +1,11 @@
-"""The jobs behind the entry points: ``train(cfg)`` prepares data, runs cross-validation, writes outputs.
+"""The jobs behind the entry points: ``train(cfg)`` runs the cross-validation and writes a run's outputs.
 
-Models arrive with the categorization issue; until then ``train`` prepares the data a run needs (generating
-the synthetic dataset when absent, reading and validating the recordings, building the feature cache,
-making the folds), prints the dataset summary, writes it with every skipped recording into the run folder,
-and stops there without training.
+For each fold (all of ``cv.k`` by default, ``cv.folds=[0]`` for one): train a `ClassificationTask` with
+Lightning, select the checkpoint on the fold's validation objects, test it on the held-out objects, and
+save per-example predictions (``fold<k>/predictions.pt``) and metrics (``fold<k>/metrics.json``). Then
+``results.json`` holds per-fold and mean +- std accuracy and macro F1. A fold whose metrics exist is
+skipped when the same command is run again on the same output folder, and a fold interrupted mid-training
+resumes from its ``last.ckpt``.
 """
 
 from __future__ import annotations
@@ -11,108 +13,27 @@ from __future__ import annotations
 import json
 import logging
 import os
-from dataclasses import dataclass
 from pathlib import Path
 
+import lightning
+import numpy as np
+import torch
+from lightning.pytorch.callbacks import EarlyStopping, ModelCheckpoint, RichProgressBar
+from lightning.pytorch.loggers import TensorBoardLogger
 from omegaconf import DictConfig, OmegaConf
 from rich.console import Console
 from rich.table import Table
+from torchmetrics.functional.classification import (
+    multiclass_accuracy,
+    multiclass_confusion_matrix,
+    multiclass_f1_score,
+)
 
-from mmnet.data.behaviors import Behavior, behavior
-from mmnet.data.cache import FeatureCache
-from mmnet.data.features import ExplorationFeatures
-from mmnet.data.featureset import FeatureSet
-from mmnet.data.layouts.cy101 import Index, read_cy101
-from mmnet.data.splits import Fold, group_folds, object_folds
-from mmnet.data.synth.explore import ExploreSettings, generate, generated_behaviors
+from mmnet.data.datamodules import ExplorationDataModule
+from mmnet.data.prepare import PreparedData, prepare_data, summary
+from mmnet.tasks.classify import ClassificationTask
 
 log = logging.getLogger(__name__)
-
-
-@dataclass(frozen=True)
-class PreparedData:
-    behavior: Behavior
-    index: Index
-    features: FeatureSet
-    folds: list[Fold]
-
-
-def _behavior(cfg: DictConfig) -> Behavior:
-    b = behavior(cfg.behavior.name)
-    if b.folder != cfg.behavior.folder:
-        raise ValueError(
-            f"behavior.folder={cfg.behavior.folder!r} does not match behavior {b.name!r}, "
-            f"whose CY101 folder is {b.folder!r}"
-        )
-    return b
-
-
-def _ensure_synthetic(cfg: DictConfig, b: Behavior) -> None:
-    gen = cfg.data.generate
-    settings = ExploreSettings(
-        seed=gen.seed,
-        objects_per_category=gen.objects_per_category,
-        trials=gen.trials,
-        categories=tuple(sorted(gen.categories)) if gen.categories else ExploreSettings().categories,
-    )
-    if b.name not in generated_behaviors(Path(cfg.data.root), settings):
-        log.info("generating synthetic %s data under %s", b.name, cfg.data.root)
-        timings = generate(cfg.data.root, settings, [b], workers=cfg.workers or None, progress=cfg.progress)
-        for name, seconds in timings.items():
-            log.info("generated %s in %.1f s", name, seconds)
-
-
-def prepare_data(cfg: DictConfig) -> PreparedData:
-    """Generate (synthetic data, when absent), index, validate, cache and fold the configured behavior."""
-    if cfg.data.layout != "cy101":
-        raise ValueError(f"data.layout={cfg.data.layout!r}: only 'cy101' exists so far")
-    b = _behavior(cfg)
-    if cfg.data.generate is not None:
-        _ensure_synthetic(cfg, b)
-    index = read_cy101(cfg.data.root, [b], on_bad=cfg.data.on_bad)
-    settings = ExplorationFeatures(**OmegaConf.to_container(cfg.data.features))
-    cache = FeatureCache(cfg.cache_dir, workers=cfg.workers or None, progress=cfg.progress)
-    features = cache.load(cfg.data.name, b, settings, index, on_bad=cfg.data.on_bad)
-    if cfg.cv.kind == "object":
-        folds = object_folds(features.objects, features.categories, cfg.cv.k)
-    elif cfg.cv.kind == "group":
-        folds = group_folds(features.objects, cfg.cv.k)
-    else:
-        raise ValueError(f"cv.kind={cfg.cv.kind!r}: expected 'object' or 'group'")
-    if cfg.cv.folds is not None:
-        unknown = sorted(set(cfg.cv.folds) - set(range(len(folds))))
-        if unknown:
-            raise ValueError(
-                f"cv.folds={list(cfg.cv.folds)}: folds {unknown} do not exist (0..{len(folds) - 1})"
-            )
-        folds = [folds[i] for i in cfg.cv.folds]
-    return PreparedData(b, index, features, folds)
-
-
-def summary(data: PreparedData) -> dict:
-    f = data.features
-    return {
-        "behavior": data.behavior.name,
-        "folder": data.behavior.folder,
-        "recordings": len(f),
-        "objects": len(set(f.objects)),
-        "categories": len(f.classes),
-        "classes": f.classes,
-        "shapes": {m: list(a.shape[1:]) for m, a in f.arrays.items()},
-        "rates_hz": f.rates_hz,
-        "cache": f.meta.get("path"),
-        "folds": [
-            {
-                "fold": fold.index,
-                "train": len(fold.train),
-                "val": len(fold.val),
-                "test": len(fold.test),
-                "test_objects": list(fold.test_groups),
-            }
-            for fold in data.folds
-        ],
-        "skipped": f.meta.get("skipped", []),
-    }
 
 
 def _print_summary(info: dict) -> None:
@@ -138,24 +59,176 @@ def _print_summary(info: dict) -> None:
             console.print(f"  {p['recording']}: {p['path']} ({p['kind']}; expected {p['expected']})")
 
 
-def _write_json(path: Path, obj) -> None:
+def write_json(path: Path, obj) -> None:
+    """Write atomically: a killed run leaves the old file or the new one."""
     tmp = path.with_name(path.name + f".tmp-{os.getpid()}")
     tmp.write_text(json.dumps(obj, indent=2))
     tmp.replace(path)
 
 
+def _save_torch(path: Path, obj) -> None:
+    tmp = path.with_name(path.name + f".tmp-{os.getpid()}")
+    torch.save(obj, tmp)
+    tmp.replace(path)
+
+
+def _trainer(cfg: DictConfig, fold_dir: Path) -> lightning.Trainer:
+    t = cfg.trainer
+    callbacks = [
+        ModelCheckpoint(
+            dirpath=fold_dir / "checkpoints",
+            filename="best",
+            monitor="val_acc",
+            mode="max",
+            save_last=True,
+            auto_insert_metric_name=False,
+        )
+    ]
+    if cfg.callbacks.early_stopping.enabled:
+        callbacks.append(
+            EarlyStopping(monitor="val_acc", mode="max", patience=cfg.callbacks.early_stopping.patience)
+        )
+    if cfg.progress:
+        callbacks.append(RichProgressBar(leave=False))
+    return lightning.Trainer(
+        max_epochs=t.max_epochs,
+        accelerator=t.accelerator,
+        devices=t.devices,
+        strategy=t.strategy,
+        precision=t.precision,
+        deterministic=t.deterministic,
+        gradient_clip_val=t.gradient_clip_val,
+        log_every_n_steps=t.log_every_n_steps,
+        limit_train_batches=t.limit_train_batches,
+        callbacks=callbacks,
+        logger=TensorBoardLogger(str(fold_dir), name="tb", version=""),
+        enable_progress_bar=cfg.progress,
+        enable_model_summary=False,
+        default_root_dir=str(fold_dir),
+    )
+
+
+def _predict(task: ClassificationTask, datamodule: ExplorationDataModule, fractions: list[float]) -> dict:
+    """Per test example: object, execution, label, probabilities, and probabilities over interaction time."""
+    task.eval()
+    objects, executions, ids, labels, over_time = [], [], [], [], []
+    rows = datamodule.fold.test
+    features = datamodule.features
+    for batch in datamodule.test_dataloader():
+        batch = {k: v.to(task.device) if torch.is_tensor(v) else v for k, v in batch.items()}
+        over_time.append(task.probabilities(batch, fractions).cpu())
+        labels.append(batch["label"].cpu())
+        objects += list(batch["object"])
+        executions += batch["execution"].tolist()
+    ids = [features.recording_ids[i] for i in rows]
+    probs_over_time = torch.cat(over_time)
+    duration_s = features.arrays["vision"].shape[1] / features.rates_hz["vision"]
+    return {
+        "classes": features.classes,
+        "objects": objects,
+        "executions": executions,
+        "recording_ids": ids,
+        "labels": torch.cat(labels),
+        "probs": probs_over_time[:, -1],
+        "probs_over_time": probs_over_time,
+        "time_s": torch.tensor(fractions) * duration_s,
+    }
+
+
+def fold_metrics(predictions: dict) -> dict:
+    probs, labels = predictions["probs"], predictions["labels"]
+    n = len(predictions["classes"])
+    return {
+        "accuracy": float(multiclass_accuracy(probs, labels, n, average="micro")),
+        "macro_f1": float(multiclass_f1_score(probs, labels, n, average="macro")),
+        "per_class_f1": multiclass_f1_score(probs, labels, n, average="none").tolist(),
+        "confusion": multiclass_confusion_matrix(probs, labels, n).tolist(),
+    }
+
+
+def run_fold(cfg: DictConfig, data: PreparedData, fold_index: int, run_dir: Path) -> dict:
+    """Train, select and test one fold; reuse its metrics when it finished before."""
+    fold = next(f for f in data.folds if f.index == fold_index)
+    fold_dir = run_dir / f"fold{fold.index}"
+    metrics_path = fold_dir / "metrics.json"
+    if metrics_path.is_file():
+        log.info("fold %d finished before: reusing %s", fold.index, metrics_path)
+        return json.loads(metrics_path.read_text())
+    fold_dir.mkdir(parents=True, exist_ok=True)
+    lightning.seed_everything(cfg.seed + fold.index, workers=True, verbose=False)
+    datamodule = ExplorationDataModule(
+        data.features,
+        fold,
+        batch_size=cfg.data.batch_size,
+        num_workers=cfg.data.num_workers,
+        pin_memory=cfg.data.pin_memory,
+        seed=cfg.seed + fold.index,
+        modalities=list(cfg.model.modalities),
+    )
+    model_cfg = {k: v for k, v in OmegaConf.to_container(cfg.model, resolve=True).items() if k != "name"}
+    task = ClassificationTask(
+        datamodule.spec,
+        model_cfg,
+        lr=cfg.optim.lr,
+        weight_decay=cfg.optim.weight_decay,
+        label_smoothing=cfg.optim.label_smoothing,
+    )
+    trainer = _trainer(cfg, fold_dir)
+    last = fold_dir / "checkpoints" / "last.ckpt"
+    trainer.fit(task, datamodule, ckpt_path=str(last) if last.is_file() else None)
+    if not trainer.is_global_zero:
+        return {}
+    best = fold_dir / "checkpoints" / "best.ckpt"
+    task = ClassificationTask.load_from_checkpoint(best, map_location="cpu") if best.is_file() else task
+    fractions = [float(f) for f in np.linspace(0.1, 1.0, cfg.eval.time_steps)]
+    predictions = _predict(task, datamodule, fractions)
+    _save_torch(fold_dir / "predictions.pt", predictions)
+    metrics = {
+        "fold": fold.index,
+        "test_objects": list(fold.test_groups),
+        "val_objects": list(fold.val_groups),
+        **fold_metrics(predictions),
+    }
+    write_json(metrics_path, metrics)
+    log.info(
+        "fold %d: test accuracy %.3f, macro F1 %.3f", fold.index, metrics["accuracy"], metrics["macro_f1"]
+    )
+    return metrics
+
+
+def aggregate(per_fold: list[dict], classes: list[str]) -> dict:
+    out = {"classes": classes, "folds": per_fold}
+    for key in ("accuracy", "macro_f1"):
+        values = np.array([f[key] for f in per_fold])
+        out[key] = {
+            "mean": float(values.mean()),
+            "std": float(values.std(ddof=0)),
+            "per_fold": values.tolist(),
+        }
+    return out
+
+
 def train(cfg: DictConfig, output_dir: Path | str | None = None) -> dict:
-    """Run the configured job. For now: prepare the data and report it; no model is trained yet."""
+    """Prepare the data, run every configured fold, write ``results.json``; returns the results."""
     data = prepare_data(cfg)
     info = summary(data)
     _print_summary(info)
-    if output_dir is not None:
-        output_dir = Path(output_dir)
-        output_dir.mkdir(parents=True, exist_ok=True)
-        _write_json(output_dir / "data_summary.json", info)
-        _write_json(output_dir / "skipped.json", info["skipped"])
+    run_dir = Path(output_dir) if output_dir is not None else Path(cfg.output_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    write_json(run_dir / "data_summary.json", info)
+    write_json(run_dir / "skipped.json", info["skipped"])
+    per_fold = [run_fold(cfg, data, fold.index, run_dir) for fold in data.folds]
+    if not all(per_fold):  # non-zero ranks of a distributed run
+        return {}
+    results = aggregate(per_fold, data.features.classes) | {
+        "behavior": data.behavior.name,
+        "model": cfg.model.name,
+        "data": cfg.data.name,
+    }
+    write_json(run_dir / "results.json", results)
     Console().print(
-        "[bold]Data prepared. No model exists yet (the categorization issue adds them): "
-        "stopping here without training.[/bold]"
+        f"[bold]{cfg.model.name} on {data.behavior.name}: accuracy "
+        f"{100 * results['accuracy']['mean']:.1f} +- {100 * results['accuracy']['std']:.1f}%, "
+        f"macro F1 {results['macro_f1']['mean']:.3f} over {len(per_fold)} fold(s) -> {run_dir}"
     )
-    return info
+    return results

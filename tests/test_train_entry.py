@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 from hydra import compose, initialize_config_dir
 from hydra.errors import ConfigCompositionException
 
@@ -35,30 +36,94 @@ def _tiny_overrides(root, cache):
     ]
 
 
-def test_train_prepares_data_and_writes_the_summary(tiny_root, tmp_path):
-    cfg = _cfg([*_tiny_overrides(tiny_root, tmp_path / "cache"), "behavior=hold"])
-    info = train(cfg, tmp_path / "run")
-    assert info["recordings"] == 15 and info["categories"] == 3
-    assert [f["test"] for f in info["folds"]] == [3] * 5
-    assert json.loads((tmp_path / "run" / "data_summary.json").read_text())["behavior"] == "hold"
-    assert json.loads((tmp_path / "run" / "skipped.json").read_text()) == []
+SMALL_MODEL = [
+    "model.vision.hidden_factors=[2,2,2,2]",
+    "model.vision.ranks=[1,2,2,2,1]",
+    "trainer.max_epochs=2",
+]
+
+
+def test_train_runs_the_folds_and_writes_every_output(tiny_root, tmp_path):
+    cfg = _cfg(
+        [*_tiny_overrides(tiny_root, tmp_path / "cache"), *SMALL_MODEL, "behavior=hold", "cv.folds=[0,1]"]
+    )
+    results = train(cfg, tmp_path / "run")
+    run = tmp_path / "run"
+    assert [f["fold"] for f in results["folds"]] == [0, 1]
+    assert 0.0 <= results["accuracy"]["mean"] <= 1.0
+    assert json.loads((run / "results.json").read_text()) == results
+    assert json.loads((run / "data_summary.json").read_text())["recordings"] == 15
+    assert json.loads((run / "skipped.json").read_text()) == []
+    for k in (0, 1):
+        fold = run / f"fold{k}"
+        assert (fold / "checkpoints" / "best.ckpt").is_file() and (
+            fold / "checkpoints" / "last.ckpt"
+        ).is_file()
+        assert list((fold / "tb").glob("events.out.tfevents.*"))
+        predictions = torch.load(fold / "predictions.pt", weights_only=False)
+        assert predictions["probs"].shape == (3, 3) and predictions["probs_over_time"].shape == (3, 10, 3)
+        assert sorted(predictions["objects"]) == sorted(results["folds"][k]["test_objects"])
+        torch.testing.assert_close(predictions["probs"].sum(-1), torch.ones(3))
+
+
+def test_same_seed_same_results(tiny_root, tmp_path):
+    overrides = [
+        *_tiny_overrides(tiny_root, tmp_path / "cache"),
+        *SMALL_MODEL,
+        "behavior=hold",
+        "cv.folds=[0]",
+    ]
+    first = train(_cfg(overrides), tmp_path / "a")
+    second = train(_cfg(overrides), tmp_path / "b")
+    assert first == second
+    a = torch.load(tmp_path / "a" / "fold0" / "predictions.pt", weights_only=False)["probs"]
+    b = torch.load(tmp_path / "b" / "fold0" / "predictions.pt", weights_only=False)["probs"]
+    torch.testing.assert_close(a, b, rtol=0, atol=0)
+
+
+def test_rerun_skips_finished_folds_and_resumes_the_interrupted_one(tiny_root, tmp_path):
+    overrides = [
+        *_tiny_overrides(tiny_root, tmp_path / "cache"),
+        *SMALL_MODEL,
+        "behavior=hold",
+        "cv.folds=[0,1]",
+    ]
+    run = tmp_path / "run"
+    train(_cfg(overrides), run)
+    finished = (run / "fold0" / "metrics.json").stat().st_mtime_ns
+    # fold 1 was killed after its last checkpoint (epoch 2) and before testing
+    (run / "fold1" / "metrics.json").unlink()
+    (run / "fold1" / "predictions.pt").unlink()
+    results = train(_cfg([*overrides, "trainer.max_epochs=3"]), run)
+    assert (run / "fold0" / "metrics.json").stat().st_mtime_ns == finished
+    last = torch.load(run / "fold1" / "checkpoints" / "last.ckpt", weights_only=False)
+    assert last["epoch"] == 3  # three epochs done: the third continued from the second
+    assert last["global_step"] == 3 * 2  # 9 training rows in batches of 5: 2 steps an epoch
+    assert [f["fold"] for f in results["folds"]] == [0, 1]
 
 
 def test_train_generates_missing_synthetic_data(tmp_path):
     root = tmp_path / "fresh"
     cfg = _cfg(
-        [*_tiny_overrides(root, tmp_path / "cache"), "behavior=look", "data.generate.objects_per_category=5"]
+        [
+            *_tiny_overrides(root, tmp_path / "cache"),
+            *SMALL_MODEL,
+            "behavior=look",
+            "model=vision",
+            "cv.folds=[0]",
+            "trainer.max_epochs=1",
+        ]
     )
-    info = train(cfg)
-    assert info["shapes"] == {"vision": [2, 3, 90, 120]}
+    train(cfg, tmp_path / "run")
     assert (root / "synth_manifest.json").is_file()
+    summary = json.loads((tmp_path / "run" / "data_summary.json").read_text())
+    assert summary["shapes"] == {"vision": [2, 3, 90, 120]}
 
 
-def test_folds_subset_and_unknown_fold(tiny_root, tmp_path):
+def test_unknown_fold_is_an_error(tiny_root, tmp_path):
     overrides = [*_tiny_overrides(tiny_root, tmp_path / "cache"), "behavior=hold"]
-    assert [f["fold"] for f in train(_cfg([*overrides, "cv.folds=[2]"]))["folds"]] == [2]
     with pytest.raises(ValueError, match="folds \\[7\\] do not exist"):
-        train(_cfg([*overrides, "cv.folds=[7]"]))
+        train(_cfg([*overrides, "cv.folds=[7]"]), tmp_path / "run")
 
 
 def test_misspelt_key_fails_naming_it():

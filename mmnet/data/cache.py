@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from mmnet.data.behaviors import Behavior
-from mmnet.data.features import FEATURE_VERSION, ExplorationFeatures, extract
+from mmnet.data.features import FEATURE_VERSION, ExplorationFeatures, extract, warm_up
 from mmnet.data.featureset import FeatureSet
 from mmnet.data.layouts.cy101 import Index, InvalidFile, Recording
 from mmnet.data.problems import OnBad, Problem, triage
@@ -188,6 +188,8 @@ class FeatureCache:
         problems = []
         with Progress(disable=not self.progress) as bar:
             task = bar.add_task(f"features ({recordings[0].behavior})", total=len(jobs))
+            if "audio" in modalities:
+                warm_up(settings)
             if self.workers > 1:
                 pool = multiprocessing.get_context("fork").Pool(self.workers)
                 results = pool.imap_unordered(_extract_one, jobs, chunksize=4)

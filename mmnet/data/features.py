@@ -18,7 +18,7 @@ import numpy as np
 from mmnet.data.behaviors import VIDEO_RATE_HZ
 from mmnet.data.layouts.cy101 import Recording, read_audio, read_frame, read_torques
 
-FEATURE_VERSION = 1
+FEATURE_VERSION = 2
 """Bump when a change of this module changes what it computes: the cache key includes it."""
 
 
@@ -73,7 +73,7 @@ def video(frames: tuple, n_frames: int, settings: ExplorationFeatures) -> np.nda
     """``[n_frames, 3, H, W]`` uint8 RGB: equally spaced frames, resized with area averaging."""
     size = (settings.video_width, settings.video_height)
     chosen = [frames[i] for i in equally_spaced(len(frames), n_frames)]
-    images = [cv2.resize(read_frame(p), size, interpolation=cv2.INTER_AREA) for p in chosen]
+    images = [cv2.resize(read_frame(p, size), size, interpolation=cv2.INTER_AREA) for p in chosen]
     return np.ascontiguousarray(np.stack(images).transpose(0, 3, 1, 2))
 
 
@@ -89,6 +89,11 @@ def log_mel_delta(
         librosa.feature.delta(log_mel, mode="nearest") if log_mel.shape[1] >= 3 else np.zeros_like(log_mel)
     )
     return resample_last_axis(np.stack([log_mel, delta]), n_steps).astype(np.float32)
+
+
+def warm_up(settings: ExplorationFeatures) -> None:
+    """Compile librosa's numba kernels once, so that forked feature workers do not each pay for it."""
+    log_mel_delta(np.zeros(4 * settings.n_fft, np.float32), 22050.0, 4, settings)
 
 
 def haptic(t_s: np.ndarray, torques: np.ndarray, n_steps: int) -> np.ndarray:

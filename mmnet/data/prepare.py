@@ -1,4 +1,4 @@
-"""Everything a run needs of its data: generated when synthetic and absent, indexed, validated, cached, folded."""
+"""What a run needs of its data: generated when synthetic and absent, indexed, validated, cached, folded."""
 
 from __future__ import annotations
 

@@ -348,9 +348,16 @@ def read_audio(path: Path) -> tuple[np.ndarray, float]:
     return samples[:, 0], float(rate)
 
 
-def read_frame(path: Path) -> np.ndarray:
-    """Decode one frame to RGB uint8 ``[H, W, 3]``."""
-    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+def read_frame(path: Path, min_size: tuple[int, int] = (0, 0)) -> np.ndarray:
+    """Decode one frame to RGB uint8 ``[H, W, 3]``.
+
+    Args:
+        min_size: (width, height) the caller will resize to; a JPEG at least twice as large is decoded at
+            half resolution (DCT scaling: about 3x faster, and the same as decoding then downsampling).
+    """
+    image = cv2.imread(str(path), cv2.IMREAD_REDUCED_COLOR_2) if min_size != (0, 0) else None
+    if image is None or image.shape[1] < min_size[0] or image.shape[0] < min_size[1]:
+        image = cv2.imread(str(path), cv2.IMREAD_COLOR)
     if image is None:
         raise InvalidFile(path, "a decodable JPEG image")
     return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)

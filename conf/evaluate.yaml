@@ -1,0 +1,12 @@
+# Report on a finished run or sweep: python evaluate.py run_dir=outputs/categorize/.../<date_time>
+defaults:
+  - evaluate_schema
+  - _self_
+
+run_dir: ???        # a run folder (with results.json) or a sweep folder holding many
+ablation: true      # multimodal runs: accuracy with each modality removed (needs checkpoints and data)
+
+hydra:
+  run:
+    dir: ${run_dir}/report   # Hydra's log goes beside the report; no outputs/ folder elsewhere
+  output_subdir: null

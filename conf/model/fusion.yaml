@@ -1,0 +1,12 @@
+# The paper's multimodal network: TT-GRU (vision) + audio CNN + haptic CNN + learned fusion layer.
+# The TT-GRU is smaller than the paper's (conf/model/vision/ttgru_paper.yaml) so that the main job
+# trains on a CPU; `model/fusion=late` etc. swap the fusion.
+defaults:
+  - vision: ttgru_cpu
+  - fusion: learned
+name: fusion
+modalities: [vision, audio, haptic]
+audio:
+  dropout: 0.3
+haptic:
+  dropout: 0.3

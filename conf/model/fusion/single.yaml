@@ -1,0 +1,2 @@
+# One modality: a linear classifier on its encoder's output.
+name: single

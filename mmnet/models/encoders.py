@@ -1,0 +1,289 @@
+"""Per-modality encoders of the ICRA 2019 categorization network (Tatiya & Sinapov).
+
+Contract: every encoder has an ``out_features`` attribute and ``forward(x) -> [B, out_features]``, a
+summary of the whole recording. Encoders that are recurrent in time (:class:`TTGRU`,
+:class:`VisionTTGRU`) also have ``sequence(x) -> [B, T, out_features]``, the summary after each prefix of
+the recording (step ``t`` has seen frames ``0..t`` only), for anytime prediction. The CNNs have no
+``sequence``: their receptive fields span the recording, so anytime evaluation feeds them inputs with the
+future zeroed (same shape), which is the task's job.
+
+Layouts (from the datamodule): vision uint8 ``[B, T, 3, H, W]``; audio ``[B, 2, F, Ta]`` (log-mel,
+delta); haptic ``[B, J, Th]``. The CNNs were written in Keras on channels-last ``(time, mel, channel)``
+and ``(time, joint, 1)`` images; here the same images are ``[B, channel, time, mel]`` and
+``[B, 1, time, joint]``, so kernel ``(a, b)`` still means ``a`` along time and ``b`` along mel/joint.
+
+Choices where the paper is silent, taken from its public code unless said otherwise:
+
+- convolutions use 'same' padding (as in the public code; a Keras default 'valid' second haptic
+  convolution would fail on its 2-wide joint axis), pooling uses 'valid' windows;
+- a pooling window longer than its input (short recordings: 10 audio and haptic steps for 2 frames) is
+  shrunk to the input's extent on that axis, stride unchanged, so every input of at least one step
+  pools to at least one cell; otherwise the layer is exactly Keras' 'valid' pooling. (The public code
+  instead switched pooling by behavior name.)
+- dropout is placed where the public code put it (audio: after the first pooling and after both dense
+  layers; haptic: after the dense layer), and acts in training mode only: there it never acted.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from mmnet.models.tt import TTLinear, _positive_ints, factorize
+
+__all__ = ["TTGRU", "AudioCNN", "HapticCNN", "VisionTTGRU"]
+
+
+def _check_dropout(p: float) -> float:
+    if not 0.0 <= float(p) < 1.0:
+        raise ValueError(f"dropout must be in [0, 1), got {p!r}")
+    return float(p)
+
+
+class TTGRU(nn.Module):
+    """GRU whose input-to-hidden map (all three gates) is one :class:`~mmnet.models.tt.TTLinear`.
+
+    Gate equations (``torch.nn.GRU``'s convention, gates in the order r, z, n)::
+
+        [a_r, a_z, a_n] = TT(x_t)                    input map, [B, 3H], one TT matrix
+        [c_r, c_z, c_n] = W_h h_{t-1} + b_h          dense hidden-to-hidden map, [B, 3H]
+        r = sigmoid(a_r + c_r);  z = sigmoid(a_z + c_z);  n = tanh(a_n + r * c_n)
+        h_t = (1 - z) * n + z * h_{t-1},             h_0 = 0
+
+    The factor 3 sits on the first output factor, ``out_factors = [3 * h_1, h_2, ..., h_d]`` (as in Yang
+    et al.'s TT-RNN code): the first output index is the slowest, so the contiguous thirds of the ``3H``
+    output are the r, z and n gates, and each gate's map is itself a TT matrix with hidden factors
+    ``hidden_factors`` that shares cores 2..d with the others and owns a third of core 1.
+
+    Args:
+        in_factors: factors of the input size ``M``.
+        hidden_factors: factors of the hidden size ``H`` (same count as ``in_factors``).
+        ranks: TT ranks, ``[1, ..., 1]`` of length ``d + 1``.
+        dropout: dropout on the input map's output ``[B, T, 3H]``, in training mode only.
+        bias: biases on both maps.
+    """
+
+    def __init__(
+        self,
+        in_factors: Sequence[int],
+        hidden_factors: Sequence[int],
+        ranks: Sequence[int],
+        dropout: float = 0.0,
+        bias: bool = True,
+    ) -> None:
+        super().__init__()
+        hidden_factors = _positive_ints("hidden_factors", hidden_factors)
+        self.hidden_size = math.prod(hidden_factors)
+        self.out_features = self.hidden_size
+        self.input_map = TTLinear(in_factors, [3 * hidden_factors[0], *hidden_factors[1:]], ranks, bias)
+        self.in_features = self.input_map.in_features
+        self.hidden_map = nn.Linear(self.hidden_size, 3 * self.hidden_size, bias=bias)
+        self.dropout = nn.Dropout(_check_dropout(dropout))
+        for gate in self.hidden_map.weight.data.chunk(3, dim=0):
+            nn.init.orthogonal_(gate)
+        if bias:
+            nn.init.zeros_(self.hidden_map.bias)
+
+    def sequence(self, x: torch.Tensor) -> torch.Tensor:
+        """Args: x: ``[B, T, M]``, ``T >= 1``. Returns: ``[B, T, H]``, the state after each frame."""
+        if x.ndim != 3 or x.shape[1] < 1 or x.shape[2] != self.in_features:
+            raise ValueError(f"TTGRU expects inputs [B, T >= 1, {self.in_features}], got {list(x.shape)}")
+        gates_x = self.dropout(self.input_map(x))
+        h = x.new_zeros(x.shape[0], self.hidden_size)
+        states = []
+        for t in range(x.shape[1]):
+            a_r, a_z, a_n = gates_x[:, t].chunk(3, dim=-1)
+            c_r, c_z, c_n = self.hidden_map(h).chunk(3, dim=-1)
+            r = torch.sigmoid(a_r + c_r)
+            z = torch.sigmoid(a_z + c_z)
+            n = torch.tanh(a_n + r * c_n)
+            h = n + z * (h - n)
+            states.append(h)
+        return torch.stack(states, dim=1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Args: x: ``[B, T, M]``. Returns: ``[B, H]``, the state after the last frame."""
+        return self.sequence(x)[:, -1]
+
+
+class VisionTTGRU(nn.Module):
+    """TT-GRU over raw uint8 video: normalise on device, flatten each frame, run :class:`TTGRU`.
+
+    Frames are flattened channels-last, ``[3, H, W] -> (H, W, 3) -> 3*H*W``, the order in which the
+    paper's Keras code flattened its ``(H, W, 3)`` frames, so that the published factorisation
+    ``[2, 90, 90, 2]`` splits the pixels exactly as it did there.
+
+    Args:
+        frame_shape: ``(3, H, W)`` of one frame.
+        in_factors: factors of ``3 * H * W``; ``None``: :func:`~mmnet.models.tt.factorize` it into as many
+            factors as ``hidden_factors`` has.
+        hidden_factors: factors of the hidden size (paper: ``[6, 6, 6, 6]``).
+        ranks: TT ranks (paper: ``[1, 4, 4, 4, 1]``).
+        mean, std: per RGB channel, in [0, 1] units: ``x = (pixels / 255 - mean) / std``.
+        dropout: :class:`TTGRU` input-map dropout.
+    """
+
+    def __init__(
+        self,
+        frame_shape: Sequence[int] = (3, 90, 120),
+        in_factors: Sequence[int] | None = None,
+        hidden_factors: Sequence[int] = (4, 4, 4, 4),
+        ranks: Sequence[int] = (1, 4, 4, 4, 1),
+        mean: Sequence[float] = (0.5, 0.5, 0.5),
+        std: Sequence[float] = (0.25, 0.25, 0.25),
+        dropout: float = 0.0,
+    ) -> None:
+        super().__init__()
+        self.frame_shape = tuple(_positive_ints("frame_shape", frame_shape))
+        if len(self.frame_shape) != 3:
+            raise ValueError(f"frame_shape must be (channels, H, W), got {list(frame_shape)}")
+        channels = self.frame_shape[0]
+        size = math.prod(self.frame_shape)
+        if in_factors is None:
+            in_factors = factorize(size, len(hidden_factors))
+        elif math.prod(in_factors) != size:
+            raise ValueError(
+                f"in_factors {list(in_factors)} multiply to {math.prod(in_factors)}, but a frame of shape "
+                f"{list(self.frame_shape)} has {size} values"
+            )
+        mean_t = torch.as_tensor(mean, dtype=torch.float32).flatten()
+        std_t = torch.as_tensor(std, dtype=torch.float32).flatten()
+        if mean_t.numel() != channels or std_t.numel() != channels or bool((std_t <= 0).any()):
+            raise ValueError(
+                f"mean and std must have one value per channel ({channels}), std > 0; "
+                f"got mean {mean_t.tolist()}, std {std_t.tolist()}"
+            )
+        self.register_buffer("mean", mean_t)
+        self.register_buffer("std", std_t)
+        self.gru = TTGRU(in_factors, hidden_factors, ranks, dropout=dropout)
+        self.out_features = self.gru.out_features
+
+    def frames(self, x: torch.Tensor) -> torch.Tensor:
+        """Args: x: uint8 ``[B, T, 3, H, W]``. Returns: ``[B, T, 3*H*W]`` normalised, channels-last."""
+        if x.dtype != torch.uint8 or x.ndim != 5 or tuple(x.shape[2:]) != self.frame_shape:
+            raise ValueError(
+                f"vision input must be uint8 [B, T, {', '.join(map(str, self.frame_shape))}], "
+                f"got {x.dtype} {list(x.shape)}"
+            )
+        b, t = x.shape[:2]
+        pixels = x.permute(0, 1, 3, 4, 2).to(self.mean.dtype)
+        scale = 1.0 / (255.0 * self.std)
+        return (pixels * scale - self.mean / self.std).reshape(b, t, -1)
+
+    def sequence(self, x: torch.Tensor) -> torch.Tensor:
+        """Args: x: uint8 ``[B, T, 3, H, W]``. Returns: ``[B, T, H_hidden]``."""
+        return self.gru.sequence(self.frames(x))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Args: x: uint8 ``[B, T, 3, H, W]``. Returns: ``[B, H_hidden]``."""
+        return self.gru(self.frames(x))
+
+
+def _pool(size: tuple[int, int], kernel: tuple[int, int], stride: tuple[int, int]):
+    """Max pooling with 'valid' windows, each window axis shrunk to the input where it is longer.
+
+    Returns:
+        The layer and its output ``(time, width)`` for an input of ``size``.
+    """
+    window = tuple(min(k, s) for k, s in zip(kernel, size, strict=True))
+    out = tuple((s - k) // st + 1 for s, k, st in zip(size, window, stride, strict=True))
+    return nn.MaxPool2d(window, stride), out
+
+
+class _SameConv2d(nn.Conv2d):
+    """Stride-1 convolution with Keras' 'same' padding: the odd extra row or column of an even kernel
+    goes after the input, as in TensorFlow (padded explicitly: ``padding="same"`` warns on even kernels)."""
+
+    def __init__(self, in_channels: int, out_channels: int, kernel: tuple[int, int]) -> None:
+        super().__init__(in_channels, out_channels, kernel)
+        (kt, kw) = kernel
+        self.same = ((kw - 1) // 2, kw // 2, (kt - 1) // 2, kt // 2)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return super().forward(F.pad(x, self.same))
+
+
+def _check_shape(name: str, x: torch.Tensor, shape: tuple[int, ...]) -> None:
+    if x.ndim != len(shape) + 1 or tuple(x.shape[1:]) != shape or not x.is_floating_point():
+        raise ValueError(
+            f"{name} input must be float [B, {', '.join(map(str, shape))}] (the shape it was built for), "
+            f"got {x.dtype} {list(x.shape)}"
+        )
+
+
+class AudioCNN(nn.Module):
+    """The paper's sound CNN up to its second 256-unit layer (the 20-way layer belongs to the fusion).
+
+    conv 20 @ 57x6 'same' + ReLU, max-pool 4x4 / 4, conv 40 @ 1x3 'same' + ReLU, max-pool 4x4 / 4,
+    dense 256 + ReLU, dense 256 + ReLU (kernels: time x mel). At ``[2, 60, 100]`` (grasp) the flattened
+    map is 40 x 6 x 3 = 720.
+
+    Args:
+        input_shape: ``(channels, F, Ta)`` of one example (``[2, 60, 5T]``); inputs must have it.
+        dropout: probability for the three dropout layers (after the first pooling and each dense).
+    """
+
+    def __init__(self, input_shape: Sequence[int] = (2, 60, 100), dropout: float = 0.0) -> None:
+        super().__init__()
+        self.input_shape = tuple(_positive_ints("input_shape", input_shape))
+        if len(self.input_shape) != 3:
+            raise ValueError(f"AudioCNN input_shape must be (channels, F, Ta), got {list(input_shape)}")
+        channels, mel, steps = self.input_shape
+        p = _check_dropout(dropout)
+        self.conv1 = _SameConv2d(channels, 20, (57, 6))
+        self.pool1, size = _pool((steps, mel), (4, 4), (4, 4))
+        self.conv2 = _SameConv2d(20, 40, (1, 3))
+        self.pool2, size = _pool(size, (4, 4), (4, 4))
+        self.fc1 = nn.Linear(40 * size[0] * size[1], 256)
+        self.fc2 = nn.Linear(256, 256)
+        self.dropout = nn.Dropout(p)
+        self.out_features = 256
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Args: x: ``[B, 2, F, Ta]``. Returns: ``[B, 256]``."""
+        _check_shape("audio", x, self.input_shape)
+        x = x.transpose(2, 3)
+        x = self.dropout(self.pool1(F.relu(self.conv1(x))))
+        x = self.pool2(F.relu(self.conv2(x))).flatten(1)
+        x = self.dropout(F.relu(self.fc1(x)))
+        return self.dropout(F.relu(self.fc2(x)))
+
+
+class HapticCNN(nn.Module):
+    """The paper's haptic CNN up to its 1024-unit layer (the 20-way layer belongs to the fusion).
+
+    conv 32 @ 20x5 'same' + ReLU, max-pool 10x1 / 2 (stride 2 on both axes, as the paper and its code
+    say), conv 64 @ 1x3 'same' + ReLU, max-pool 10x1 / 2, dense 1024 + ReLU (kernels: time x joint). At
+    ``[7, 100]`` (grasp) the flattened map is 64 x 19 x 2 = 2432.
+
+    Args:
+        input_shape: ``(J, Th)`` of one example (``[7, 5T]``); inputs must have it.
+        dropout: probability for the dropout after the dense layer.
+    """
+
+    def __init__(self, input_shape: Sequence[int] = (7, 100), dropout: float = 0.0) -> None:
+        super().__init__()
+        self.input_shape = tuple(_positive_ints("input_shape", input_shape))
+        if len(self.input_shape) != 2:
+            raise ValueError(f"HapticCNN input_shape must be (joints, Th), got {list(input_shape)}")
+        joints, steps = self.input_shape
+        p = _check_dropout(dropout)
+        self.conv1 = _SameConv2d(1, 32, (20, 5))
+        self.pool1, size = _pool((steps, joints), (10, 1), (2, 2))
+        self.conv2 = _SameConv2d(32, 64, (1, 3))
+        self.pool2, size = _pool(size, (10, 1), (2, 2))
+        self.fc = nn.Linear(64 * size[0] * size[1], 1024)
+        self.dropout = nn.Dropout(p)
+        self.out_features = 1024
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Args: x: ``[B, J, Th]``. Returns: ``[B, 1024]``."""
+        _check_shape("haptic", x, self.input_shape)
+        x = x.transpose(1, 2).unsqueeze(1)
+        x = self.pool1(F.relu(self.conv1(x)))
+        x = self.pool2(F.relu(self.conv2(x))).flatten(1)
+        return self.dropout(F.relu(self.fc(x)))

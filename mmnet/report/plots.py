@@ -1,0 +1,86 @@
+"""Figures of paper 002: per-category F-score bars (Fig. 9), accuracy over time (Fig. 8), confusion matrices.
+
+Figures are built with :class:`matplotlib.figure.Figure`, not pyplot: no global state and no GUI backend
+(``savefig`` renders with Agg), so reports work on headless machines and inside notebooks alike.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from mmnet.report.over_time import Curve
+
+
+def row_normalised(confusion: np.ndarray) -> np.ndarray:
+    """Each row (true class) divided by its count; a class absent from the test set stays all zero."""
+    confusion = np.asarray(confusion, dtype=np.float64)
+    totals = confusion.sum(axis=1, keepdims=True)
+    return np.divide(confusion, totals, out=np.zeros_like(confusion), where=totals > 0)
+
+
+def confusion_figure(confusion: np.ndarray, classes: Sequence[str], title: str = "") -> Figure:
+    """Row-normalised confusion matrix ``[C, C]`` (rows true class, columns predicted), as a heat map."""
+    matrix = row_normalised(confusion)
+    n = len(classes)
+    size = max(4.0, 0.35 * n + 2.0)
+    fig = Figure(figsize=(size + 1.0, size))
+    ax = fig.add_subplot()
+    image = ax.imshow(matrix, vmin=0.0, vmax=1.0, cmap="Blues")
+    ax.set_xticks(range(n), classes, rotation=90)
+    ax.set_yticks(range(n), classes)
+    ax.set_xlabel("predicted")
+    ax.set_ylabel("true")
+    if n <= 12:
+        for i in range(n):
+            for j in range(n):
+                color = "white" if matrix[i, j] > 0.5 else "black"
+                ax.text(j, i, f"{matrix[i, j]:.2f}", ha="center", va="center", fontsize=7, color=color)
+    ax.set_title(title)
+    fig.colorbar(image, ax=ax, fraction=0.046, pad=0.04, label="fraction of the true class")
+    return fig
+
+
+def fscore_figure(fscores: Mapping[str, Sequence[float]], classes: Sequence[str], title: str = "") -> Figure:
+    """Grouped bars: one group per category, one bar per model (``fscores[label]`` = ``[C]`` F-scores)."""
+    n, k = len(classes), max(1, len(fscores))
+    width = 0.8 / k
+    fig = Figure(figsize=(max(6.0, 0.45 * n * max(1, k / 2) + 2.0), 3.5))
+    ax = fig.add_subplot()
+    x = np.arange(n)
+    for i, (label, values) in enumerate(fscores.items()):
+        ax.bar(x + (i - (k - 1) / 2) * width, values, width, label=label)
+    ax.set_xticks(x, classes, rotation=60, ha="right")
+    ax.set_ylim(0.0, 1.15)  # headroom for the legend above bars of 1.0
+    ax.set_yticks(np.linspace(0.0, 1.0, 6))
+    ax.set_ylabel("F-score")
+    ax.set_title(title)
+    ax.legend(fontsize=8, ncols=min(k, 4), loc="upper right")
+    return fig
+
+
+def accuracy_over_time_figure(
+    curves: Mapping[str, Mapping[str, Curve]], n_classes: int | None = None
+) -> Figure:
+    """One subplot per behavior (``curves[behavior][label]``), one line per model; chance level dashed."""
+    behaviors = list(curves)
+    cols = min(3, max(1, len(behaviors)))
+    rows = math.ceil(len(behaviors) / cols) or 1
+    fig = Figure(figsize=(4.0 * cols, 3.0 * rows), layout="constrained")
+    axes = fig.subplots(rows, cols, squeeze=False)
+    for ax, behavior in zip(axes.flat, behaviors, strict=False):
+        for label, curve in curves[behavior].items():
+            ax.plot(curve.time_s, curve.accuracy, marker=".", label=label)
+        if n_classes:
+            ax.axhline(1.0 / n_classes, color="grey", linestyle="--", linewidth=0.8)
+        ax.set_title(behavior)
+        ax.set_ylim(0.0, 1.0)
+        ax.set_xlabel("interaction time (s)")
+        ax.set_ylabel("accuracy")
+        ax.legend(fontsize=7)
+    for ax in list(axes.flat)[len(behaviors) :]:
+        ax.set_visible(False)
+    return fig

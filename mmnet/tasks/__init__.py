@@ -1,0 +1,1 @@
+"""LightningModules: one per task family (classify; segment and ground to come)."""
