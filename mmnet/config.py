@@ -91,7 +91,7 @@ class ModelConfig:
 class OptimConfig:
     """Adam; weight decay is the L2 penalty and acts in every update."""
 
-    lr: float = 1e-4
+    lr: float = 1e-3
     weight_decay: float = 0.0
     label_smoothing: float = 0.0
 
@@ -100,7 +100,7 @@ class OptimConfig:
 class TrainerConfig:
     """Arguments of `lightning.Trainer` that runs each fold."""
 
-    max_epochs: int = 30
+    max_epochs: int = 5
     accelerator: str = "auto"
     devices: Any = 1
     strategy: str = "auto"

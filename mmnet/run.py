@@ -146,8 +146,10 @@ def fold_metrics(predictions: dict) -> dict:
     }
 
 
-def run_fold(cfg: DictConfig, data: PreparedData, fold_index: int, run_dir: Path) -> dict:
-    """Train, select and test one fold; reuse its metrics when it finished before."""
+def run_fold(
+    cfg: DictConfig, data: PreparedData, fold_index: int, run_dir: Path, modalities: list[str]
+) -> dict:
+    """Train, select and test one fold on ``modalities``; reuse its metrics when it finished before."""
     fold = next(f for f in data.folds if f.index == fold_index)
     fold_dir = run_dir / f"fold{fold.index}"
     metrics_path = fold_dir / "metrics.json"
@@ -163,9 +165,10 @@ def run_fold(cfg: DictConfig, data: PreparedData, fold_index: int, run_dir: Path
         num_workers=cfg.data.num_workers,
         pin_memory=cfg.data.pin_memory,
         seed=cfg.seed + fold.index,
-        modalities=list(cfg.model.modalities),
+        modalities=modalities,
     )
     model_cfg = {k: v for k, v in OmegaConf.to_container(cfg.model, resolve=True).items() if k != "name"}
+    model_cfg["modalities"] = modalities
     task = ClassificationTask(
         datamodule.spec,
         model_cfg,
@@ -217,7 +220,17 @@ def train(cfg: DictConfig, output_dir: Path | str | None = None) -> dict:
     run_dir.mkdir(parents=True, exist_ok=True)
     write_json(run_dir / "data_summary.json", info)
     write_json(run_dir / "skipped.json", info["skipped"])
-    per_fold = [run_fold(cfg, data, fold.index, run_dir) for fold in data.folds]
+    modalities = [m for m in cfg.model.modalities if m in data.features.arrays]
+    if not modalities:  # e.g. the audio model on look: a sweep over all pairs goes on past it
+        Console().print(
+            f"[yellow]{data.behavior.name} records none of {list(cfg.model.modalities)}: "
+            f"nothing to train for model {cfg.model.name}[/yellow]"
+        )
+        write_json(run_dir / "not_applicable.json", {"behavior": data.behavior.name, "model": cfg.model.name})
+        return {}
+    if len(modalities) < len(cfg.model.modalities):
+        log.warning("%s records only %s: model %s uses those", data.behavior.name, modalities, cfg.model.name)
+    per_fold = [run_fold(cfg, data, fold.index, run_dir, modalities) for fold in data.folds]
     if not all(per_fold):  # non-zero ranks of a distributed run
         return {}
     results = aggregate(per_fold, data.features.classes) | {

@@ -150,3 +150,26 @@ def test_help_lists_the_groups():
     ).stdout
     for group in ("behavior:", "data:", "cv:", "task:"):
         assert group in out
+
+
+def test_models_follow_the_modalities_a_behavior_records(tiny_root, tmp_path):
+    overrides = [
+        *_tiny_overrides(tiny_root, tmp_path / "cache"),
+        *SMALL_MODEL,
+        "behavior=look",
+        "cv.folds=[0]",
+        "trainer.max_epochs=1",
+    ]
+    assert train(_cfg([*overrides, "model=audio"]), tmp_path / "audio") == {}
+    assert (tmp_path / "audio" / "not_applicable.json").is_file()
+    assert not (tmp_path / "audio" / "results.json").exists()
+    fusion = train(_cfg([*overrides, "model=fusion"]), tmp_path / "fusion")  # look: vision only
+    assert [f["fold"] for f in fusion["folds"]] == [0]
+
+
+def test_experiment_configs_compose():
+    paper = _cfg(["experiment=paper"])
+    assert list(paper.model.vision.hidden_factors) == [6, 6, 6, 6]
+    assert paper.optim.lr == 1e-4
+    smoke = _cfg(["experiment=smoke"])
+    assert smoke.behavior.name == "hold" and list(smoke.cv.folds) == [0]

@@ -1,5 +1,5 @@
 # lightning.Trainer for each fold (CPU or one GPU: accelerator auto)
-max_epochs: 30
+max_epochs: 5            # what the main job affords on a 2-core CPU; experiment=paper trains longer
 accelerator: auto
 devices: 1
 strategy: auto

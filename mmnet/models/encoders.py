@@ -170,9 +170,10 @@ class VisionTTGRU(nn.Module):
                 f"got {x.dtype} {list(x.shape)}"
             )
         b, t = x.shape[:2]
-        pixels = x.permute(0, 1, 3, 4, 2).to(self.mean.dtype)
-        scale = 1.0 / (255.0 * self.std)
-        return (pixels * scale - self.mean / self.std).reshape(b, t, -1)
+        # reorder the bytes before widening them (4x less to move), then normalise in place
+        pixels = x.permute(0, 1, 3, 4, 2).contiguous().to(self.mean.dtype)
+        pixels.mul_(1.0 / (255.0 * self.std)).sub_(self.mean / self.std)
+        return pixels.reshape(b, t, -1)
 
     def sequence(self, x: torch.Tensor) -> torch.Tensor:
         """Args: x: uint8 ``[B, T, 3, H, W]``. Returns: ``[B, T, H_hidden]``."""
