@@ -85,3 +85,12 @@ def test_interrupted_build_leaves_nothing(tiny_root, tmp_path, monkeypatch):
     assert _entries(tmp_path) == []
     monkeypatch.setattr(cache_module, "extract", real)
     assert len(_load(tiny_root, tmp_path)) == 15
+
+
+def test_the_same_root_named_relatively_or_absolutely_hits_the_same_entry(tiny_root, tmp_path, monkeypatch):
+    built = _load(tiny_root, tmp_path)
+    monkeypatch.chdir(tiny_root.parent)
+    monkeypatch.setattr(
+        FeatureCache, "_build", lambda *a, **k: pytest.fail("relative root rebuilt the cache")
+    )
+    assert _load(tiny_root.name, tmp_path).meta["path"] == built.meta["path"]

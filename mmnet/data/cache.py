@@ -40,13 +40,13 @@ def _paths(recording: Recording) -> list[Path]:
     return [*recording.frames, *(p for p in (recording.audio, recording.torques) if p is not None)]
 
 
-def data_fingerprint(recordings: tuple[Recording, ...]) -> str:
-    """Hash of every input file's path, size and modification time."""
+def data_fingerprint(root: Path, recordings: tuple[Recording, ...]) -> str:
+    """Hash of every input file's path (relative to the dataset root), size and modification time."""
     entries = []
     for r in recordings:
         for p in _paths(r):
             st = p.stat()
-            entries.append((str(p), st.st_size, st.st_mtime_ns))
+            entries.append((os.path.relpath(p, root), st.st_size, st.st_mtime_ns))
     return _digest(entries)
 
 
@@ -102,7 +102,7 @@ class FeatureCache:
         """
         path = self.entry(dataset, behavior, settings, index)
         recordings = tuple(r for r in index.recordings if r.behavior == behavior.name)
-        fingerprint = data_fingerprint(recordings)
+        fingerprint = data_fingerprint(index.root, recordings)
         meta_path = path / "meta.json"
         meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
         if meta.get("fingerprint") == fingerprint:
