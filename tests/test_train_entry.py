@@ -173,3 +173,26 @@ def test_experiment_configs_compose():
     assert paper.optim.lr == 1e-4
     smoke = _cfg(["experiment=smoke"])
     assert smoke.behavior.name == "hold" and list(smoke.cv.folds) == [0]
+
+
+def test_ddp_on_cpu_with_two_processes(tiny_root, tmp_path):
+    overrides = [
+        *_tiny_overrides(tiny_root, tmp_path / "cache"),
+        *SMALL_MODEL,
+        "behavior=hold",
+        "cv.folds=[0]",
+        "trainer=ddp",
+        "trainer.accelerator=cpu",
+        f"hydra.run.dir={tmp_path / 'run'}",
+    ]
+    subprocess.run(
+        [sys.executable, "train.py", *overrides],
+        cwd=Path(CONF).parent,
+        check=True,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    results = json.loads((tmp_path / "run" / "results.json").read_text())
+    assert [f["fold"] for f in results["folds"]] == [0]
+    assert (tmp_path / "run" / "train_ddp_process_1.log").is_file()  # the second process ran

@@ -84,7 +84,8 @@ def diagnose(root: Path, behavior_names: list[str], cache_root: Path, progress: 
     for name in behavior_names:
         b = behavior(name)
         index = read_cy101(root, [b])
-        features = cache.load(f"diagnose-{Path(root).resolve().name}", b, settings, index)
+        # named like the training runs' data (data/cy101_synth -> cy101_synth), so both share the entries
+        features = cache.load(Path(root).resolve().name, b, settings, index)
         table[b.name] = {
             m: (
                 float(np.mean(probe_accuracy(pooled(features, m), features)))

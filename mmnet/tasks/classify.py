@@ -85,7 +85,9 @@ class ClassificationTask(lightning.LightningModule):
         logits = self(batch)
         loss = F.cross_entropy(logits, batch["label"], label_smoothing=self.hparams.label_smoothing)
         metrics.update(logits.detach(), batch["label"])
-        self.log(f"{stage}_loss", loss, prog_bar=stage != "test", batch_size=len(batch["label"]))
+        self.log(
+            f"{stage}_loss", loss, prog_bar=stage != "test", batch_size=len(batch["label"]), sync_dist=True
+        )
         self.log_dict(
             metrics, prog_bar=stage == "val", on_step=False, on_epoch=True, batch_size=len(batch["label"])
         )

@@ -250,12 +250,3 @@ def _run(jobs: list[_Job], workers: int, label: str, progress: bool) -> None:
         with multiprocessing.get_context("fork").Pool(workers) as pool:
             for _ in pool.imap_unordered(write_recording, jobs, chunksize=4):
                 bar.advance(task)
-
-
-def object_table(settings: ExploreSettings) -> list[dict]:
-    """Every object's drawn properties, for documentation and the diagnostics."""
-    rows = []
-    for i, name in enumerate(settings.objects(), start=1):
-        props = _object_props(settings, name, i)
-        rows.append({k: v for k, v in asdict(props).items() if not k.startswith("modes")})
-    return rows

@@ -57,7 +57,7 @@ def _add_at(out: np.ndarray, start: int, burst: np.ndarray) -> None:
     out[start:end] += burst[: end - start]
 
 
-def container_ir(props: ObjectProps, rng: np.random.Generator) -> np.ndarray:
+def container_ir(props: ObjectProps) -> np.ndarray:
     """A short impulse response of the container's modes, to colour what happens inside it."""
     t = np.arange(int(0.03 * AUDIO_RATE_HZ)) / AUDIO_RATE_HZ
     freqs, t60 = np.asarray(props.modes_hz), np.asarray(props.modes_t60_s)
@@ -84,7 +84,7 @@ def phisem(props: ObjectProps, energy_in: np.ndarray, rng: np.random.Generator) 
     f = freq * (1.0 + rng.normal(0.0, 0.05))
     a1, a2 = -2.0 * radius * np.cos(2 * np.pi * f / AUDIO_RATE_HZ), radius**2
     grains = signal.lfilter([1.0, 0.0, -1.0], [1.0, a1, a2], x)
-    return gain * 0.004 * signal.fftconvolve(grains, container_ir(props, rng))[: len(energy_in)]
+    return gain * 0.004 * signal.fftconvolve(grains, container_ir(props))[: len(energy_in)]
 
 
 def liquid(props: ObjectProps, agitation: np.ndarray, rng: np.random.Generator) -> np.ndarray:
