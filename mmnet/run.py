@@ -31,6 +31,7 @@ from torchmetrics.functional.classification import (
 
 from mmnet.data.datamodules import ExplorationDataModule
 from mmnet.data.prepare import PreparedData, prepare_data, summary
+from mmnet.report.plots import confusion_figure
 from mmnet.tasks.classify import ClassificationTask
 
 log = logging.getLogger(__name__)
@@ -192,11 +193,24 @@ def run_fold(
         "val_objects": list(fold.val_groups),
         **fold_metrics(predictions),
     }
+    _log_test_metrics(trainer, metrics, predictions["classes"])
     write_json(metrics_path, metrics)
     log.info(
         "fold %d: test accuracy %.3f, macro F1 %.3f", fold.index, metrics["accuracy"], metrics["macro_f1"]
     )
     return metrics
+
+
+def _log_test_metrics(trainer: lightning.Trainer, metrics: dict, classes: list[str]) -> None:
+    """Per-class F1 and confusion matrix of the selected checkpoint's test, into the fold's TensorBoard."""
+    writer = trainer.logger.experiment
+    step = trainer.global_step
+    writer.add_scalar("test/accuracy", metrics["accuracy"], step)
+    writer.add_scalar("test/macro_f1", metrics["macro_f1"], step)
+    for name, value in zip(classes, metrics["per_class_f1"], strict=True):
+        writer.add_scalar(f"test_f1/{name}", value, step)
+    writer.add_figure("test/confusion", confusion_figure(np.array(metrics["confusion"]), classes), step)
+    writer.flush()
 
 
 def aggregate(per_fold: list[dict], classes: list[str]) -> dict:

@@ -11,6 +11,7 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 from hydra.errors import ConfigCompositionException
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 import mmnet.config  # noqa: F401
 from mmnet.run import train
@@ -59,7 +60,10 @@ def test_train_runs_the_folds_and_writes_every_output(tiny_root, tmp_path):
         assert (fold / "checkpoints" / "best.ckpt").is_file() and (
             fold / "checkpoints" / "last.ckpt"
         ).is_file()
-        assert list((fold / "tb").glob("events.out.tfevents.*"))
+        events = list((fold / "tb").glob("events.out.tfevents.*"))
+        tags = EventAccumulator(str(events[0].parent)).Reload().Tags()
+        assert "test/accuracy" in tags["scalars"] and "test_f1/cup" in tags["scalars"]
+        assert "val_acc" in tags["scalars"] and "test/confusion" in tags["images"]
         predictions = torch.load(fold / "predictions.pt", weights_only=False)
         assert predictions["probs"].shape == (3, 3) and predictions["probs_over_time"].shape == (3, 10, 3)
         assert sorted(predictions["objects"]) == sorted(results["folds"][k]["test_objects"])
