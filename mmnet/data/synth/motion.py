@@ -9,6 +9,7 @@ rendered from this one timeline, so the three modalities agree about every event
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -36,11 +37,11 @@ class Motion:
         held: 1 where the gripper carries the object.
         force: ``[N, 2]`` contact force on the gripper from the object (x, z), newtons.
         grip_force: squeeze between the fingers, newtons.
-        accel: ``[N, 2]`` object acceleration in m/s^2 (what shakes its contents).
-        slide_speed: object speed over the table while dragged, m/s.
-        deform_rate: rate of crushing, m/s (what makes brittle objects crackle).
         impacts: (time s, speed m/s) of each contact that rings the object.
-        motor_load: commanded joint speed, arbitrary units, for motor noise.
+
+    Derived on first use: ``velocity`` and ``accel`` ``[N, 2]`` of the object (m/s, m/s^2: what shakes
+    its contents), ``slide_speed`` (m/s over the table while dragged), ``deform_rate`` (m/s of crushing:
+    what makes brittle objects crackle), ``motor_load`` (gripper and finger speed, for motor noise).
     """
 
     t: np.ndarray
@@ -52,22 +53,30 @@ class Motion:
     held: np.ndarray
     force: np.ndarray
     grip_force: np.ndarray
-    accel: np.ndarray = field(default=None)  # type: ignore[assignment]
-    slide_speed: np.ndarray = field(default=None)  # type: ignore[assignment]
-    deform_rate: np.ndarray = field(default=None)  # type: ignore[assignment]
     impacts: list[tuple[float, float]] = field(default_factory=list)
-    motor_load: np.ndarray = field(default=None)  # type: ignore[assignment]
 
-    def finish(self) -> Motion:
-        """Derive accelerations, speeds and motor effort from the positions."""
+    @cached_property
+    def velocity(self) -> np.ndarray:
+        return np.gradient(self.obj, 1.0 / RATE_HZ, axis=0)
+
+    @cached_property
+    def accel(self) -> np.ndarray:
+        return np.gradient(self.velocity, 1.0 / RATE_HZ, axis=0)
+
+    @cached_property
+    def slide_speed(self) -> np.ndarray:
+        on_table = self.obj[:, 1] < 1e-3
+        return np.where(self.held > 0, 0.0, np.abs(self.velocity[:, 0]) * on_table)
+
+    @cached_property
+    def deform_rate(self) -> np.ndarray:
+        return np.clip(np.gradient(self.squash, 1.0 / RATE_HZ), 0.0, None)
+
+    @cached_property
+    def motor_load(self) -> np.ndarray:
         dt = 1.0 / RATE_HZ
-        vel = np.gradient(self.obj, dt, axis=0)
-        self.accel = np.gradient(vel, dt, axis=0)
-        self.slide_speed = np.where(self.held > 0, 0.0, np.abs(vel[:, 0]) * (self.obj[:, 1] < 1e-3))
-        self.deform_rate = np.clip(np.gradient(self.squash, dt), 0.0, None)
-        grip_vel = np.gradient(self.gripper, dt, axis=0)
-        self.motor_load = np.linalg.norm(grip_vel, axis=1) + 0.3 * np.abs(np.gradient(self.aperture, dt))
-        return self
+        grip_speed = np.linalg.norm(np.gradient(self.gripper, dt, axis=0), axis=1)
+        return grip_speed + 0.3 * np.abs(np.gradient(self.aperture, dt))
 
 
 def min_jerk(t: np.ndarray, t0: float, t1: float) -> np.ndarray:
@@ -315,4 +324,4 @@ def simulate(folder: str, props: ObjectProps | None, duration_s: float, rng: np.
         impacts = []
     else:
         state, impacts = BEHAVIOR_MOTIONS[folder](t, duration_s, props, x0, rng)
-    return Motion(t=t, impacts=impacts, **state).finish()
+    return Motion(t=t, impacts=impacts, **state)
