@@ -138,3 +138,34 @@ def test_heavier_objects_load_the_arm_more(tmp_path):
     loads["no_object"] = read_torques(empty)[1][:, 1].mean()
     # gravity of the load reduces the shoulder torque, monotonically in mass (20 g can, 800 g weight)
     assert loads["no_object"] > loads["can_arizona"] > loads["weight_1"] + 1.0
+
+
+def _generate_hold(root, results=None):
+    timings = generate(
+        root,
+        ExploreSettings(objects_per_category=2, trials=1, categories=("egg",)),
+        [behavior("hold")],
+        workers=1,
+        progress=False,
+    )
+    if results is not None:
+        results.put(timings)
+
+
+def test_parallel_jobs_on_a_fresh_root_generate_it_once(tmp_path):
+    import multiprocessing
+
+    shared = tmp_path / "shared"
+    context = multiprocessing.get_context("fork")
+    results = context.Queue()
+    jobs = [context.Process(target=_generate_hold, args=(shared, results)) for _ in range(2)]
+    for job in jobs:
+        job.start()
+    for job in jobs:
+        job.join(120)
+    assert [job.exitcode for job in jobs] == [0, 0]
+    assert sorted(len(results.get(timeout=5)) for _ in jobs) == [0, 1]  # one generated, one waited
+    alone = tmp_path / "alone"
+    _generate_hold(alone)
+    assert _tree_digest(shared) == _tree_digest(alone)
+    assert json.loads((shared / "synth_manifest.json").read_text())["behaviors"] == ["hold"]

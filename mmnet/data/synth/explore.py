@@ -8,10 +8,12 @@ behavior generated alone is identical to the same behavior generated with the ot
 
 from __future__ import annotations
 
+import fcntl
 import json
 import multiprocessing
 import shutil
 import time
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from importlib import resources
 from pathlib import Path
@@ -208,26 +210,40 @@ def generate(
             "choose another --out or delete it"
         )
     root.mkdir(parents=True, exist_ok=True)
-    done = sorted(generated_behaviors(root, settings))
     objects = ["no_object", *settings.objects()]
     parts = _vision_parts(objects)
     timings = {}
     workers = workers or min(multiprocessing.cpu_count(), 8)
     for b in behaviors:
-        if b.name in done:
-            continue
-        _clear_behavior(root, b.folder)
-        jobs = [
-            _Job(str(root), settings, name, i, b.folder, k, parts[name])
-            for i, name in enumerate(objects)
-            for k in range(1, settings.trials + 1)
-        ]
-        started = time.perf_counter()
-        _run(jobs, workers, f"{b.name} ({b.folder})", progress)
-        timings[b.name] = time.perf_counter() - started
-        done.append(b.name)
-        _write_manifest(root, settings, done)
+        with _locked(root):  # parallel sweep jobs on a fresh root: one generates, the others wait for it
+            if b.name in generated_behaviors(root, settings):
+                continue
+            timings[b.name] = _generate_behavior(root, settings, b, objects, parts, workers, progress)
     return timings
+
+
+@contextmanager
+def _locked(root: Path):
+    with (root / ".synth.lock").open("w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+def _generate_behavior(root, settings, b, objects, parts, workers, progress) -> float:
+    """Write one behavior's recordings and record it in the manifest; returns the seconds taken."""
+    _clear_behavior(root, b.folder)
+    jobs = [
+        _Job(str(root), settings, name, i, b.folder, k, parts[name])
+        for i, name in enumerate(objects)
+        for k in range(1, settings.trials + 1)
+    ]
+    started = time.perf_counter()
+    _run(jobs, workers, f"{b.name} ({b.folder})", progress)
+    _write_manifest(root, settings, sorted(generated_behaviors(root, settings) | {b.name}))
+    return time.perf_counter() - started
 
 
 def _run(jobs: list[_Job], workers: int, label: str, progress: bool) -> None:
