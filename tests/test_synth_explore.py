@@ -169,3 +169,15 @@ def test_parallel_jobs_on_a_fresh_root_generate_it_once(tmp_path):
     _generate_hold(alone)
     assert _tree_digest(shared) == _tree_digest(alone)
     assert json.loads((shared / "synth_manifest.json").read_text())["behaviors"] == ["hold"]
+
+
+def test_lookalike_groups_share_their_looks_and_differ_in_weight_or_contents():
+    from mmnet.data.synth.objects import LOOKALIKES
+
+    for group in LOOKALIKES:
+        protos = [PROTOTYPES[c] for c in group]
+        shapes = {p.shape for p in protos}
+        assert len(shapes) == 1, group  # cylinders, bottles, boxes, cups, blobs, tubs
+        for a, b in zip(protos, protos[1:], strict=False):
+            heavier = max(a.mass_kg, b.mass_kg) / min(a.mass_kg, b.mass_kg)
+            assert heavier > 1.5 or a.contents != b.contents or a.material != b.material, group
