@@ -1,7 +1,6 @@
 # Main job: object categorization on exploration data (paper 002).
 defaults:
   - train_schema
-  - task: categorize
   - data: cy101_synth
   - behavior: shake
   - model: fusion
@@ -9,6 +8,7 @@ defaults:
   - optim: adam
   - trainer: default
   - callbacks: default
+  - task: categorize   # after the groups it may override (task=segment picks cereal data and HMMs)
   - _self_
   - experiment: null
 
@@ -22,7 +22,7 @@ eval:
 
 hydra:
   run:
-    dir: outputs/${task.name}/${data.name}/${model.name}/${behavior.name}/${now:%Y-%m-%d_%H-%M-%S}
+    dir: outputs/${task.name}/${data.name}/${model.name}/${task.label}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:
     dir: multirun/${task.name}/${data.name}/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra:job.num}_${model.name}_${behavior.name}
+    subdir: ${hydra:job.num}_${model.name}_${task.label}

@@ -26,7 +26,7 @@ class SynthConfig:
 
 @dataclass
 class DataConfig:
-    """A dataset: which layout reader, where it lives, and how to treat bad input."""
+    """An exploration dataset (CY101 layout): where it lives, how to treat bad input, its features."""
 
     name: str = MISSING
     layout: str = "cy101"
@@ -48,12 +48,61 @@ class BehaviorConfig:
 
 
 @dataclass
+class CerealSynthConfig:
+    """Settings of the synthetic 'making cereal' generator (`mmnet.data.synth.cereal`)."""
+
+    seed: int = 0
+    subjects: int = 8
+    recordings_per_subject: int = 6
+
+
+@dataclass
+class CerealFeaturesConfig:
+    """The paper's features of a cereal recording, at the audio feature rate (120 Hz).
+
+    ``audio_coefficients`` is n of the paper's a[1..n]: the first n of the 39 HTK MFCC dimensions, in
+    HTK's ``MFCC_0_D_A`` order (c1..c12, c0, then their deltas and delta-deltas), so a[1..5] = c1..c5;
+    the paper found n = 5 best. ``pose`` is one
+    of the paper's pose-pair combinations: d, d+theta, d+d_theta, d+theta+d_theta. ``channel`` is the
+    microphone used (the paper uses one of the four).
+    """
+
+    audio_coefficients: int = 5
+    pose: str = "d"
+    channel: int = 0
+
+
+@dataclass
+class CerealDataConfig:
+    """A 'making cereal' dataset (cereal layout): recordings of subjects, audio + object poses + labels."""
+
+    name: str = MISSING
+    layout: str = "cereal"
+    root: str = MISSING
+    on_bad: str = "error"
+    generate: CerealSynthConfig | None = None
+    features: CerealFeaturesConfig = field(default_factory=CerealFeaturesConfig)
+    batch_size: int = 4
+    num_workers: int = 0
+    pin_memory: bool = False
+
+
+@dataclass
 class CVConfig:
-    """Cross-validation: ``kind`` object (CY101 object-based) or group; ``folds`` null runs all ``k``."""
+    """Cross-validation.
+
+    ``kind``: ``object`` (CY101 object-based k-fold), ``group`` (subject-based k-fold) or ``random``
+    (the cereal paper's protocol: ``repeats`` random splits of the recordings, ``test_fraction`` of them
+    tested, ``val_fraction`` of the rest validating, drawn with ``seed``). ``folds`` null runs them all.
+    """
 
     kind: str = "object"
     k: int = 5
     folds: list[int] | None = None
+    repeats: int = 10
+    test_fraction: float = 0.25
+    val_fraction: float = 0.2
+    seed: int = 0
 
 
 @dataclass
@@ -85,6 +134,65 @@ class ModelConfig:
     audio: CNNModelConfig = field(default_factory=CNNModelConfig)
     haptic: CNNModelConfig = field(default_factory=CNNModelConfig)
     fusion: Any = field(default_factory=lambda: {"name": "learned"})
+
+
+@dataclass
+class HMMConfig:
+    """The paper's per-label left-to-right HMMs (Baum-Welch) and their free-loop composite.
+
+    ``emission``: ``diag`` or ``full`` Gaussian, or ``gmm`` (``components`` Gaussians with
+    ``covariance`` diag or full). ``exit_prob``: in the composite, the probability of leaving a label
+    model's last state for the first state of the next label model. ``pair_specific``: each sub-action
+    model sees only its object pair's pose features (the paper's training). ``grammar``: constrain the
+    composite to sub-action orders the task allows (an open before its pour before its close).
+    """
+
+    states: int = 3
+    emission: str = "full"
+    components: int = 1
+    covariance: str = "diag"
+    iterations: int = 20
+    tol: float = 1e-4
+    min_covar: float = 1e-3
+    exit_prob: float = 0.05
+    pair_specific: bool = True
+    grammar: bool = False
+
+
+@dataclass
+class SequenceEncoderConfig:
+    """A per-frame encoder over the feature streams: ``bigru`` or ``tcn`` (dilated temporal convolutions)."""
+
+    name: str = "bigru"
+    hidden: int = 64
+    layers: int = 2
+    kernel: int = 5
+    dropout: float = 0.1
+
+
+@dataclass
+class SegmentModelConfig:
+    """A segmentation model (`mmnet.segment`): the paper's classical HMMs or a neural encoder with a head.
+
+    ``kind``: ``hmm`` (classical, trained by Baum-Welch) or ``neural`` (trained by gradient descent with
+    Lightning). ``modalities``: ``audio``, ``pose`` or both; ``fusion``: ``early`` (features
+    concatenated, the paper's O_t), ``late`` (per-modality scores summed) or ``learned`` (neural: the
+    per-modality encodings through a trained layer; classical: per-modality score weights fitted on the
+    validation recordings). Neural: ``head`` ``hmm`` (differentiable HMM, negative log forward
+    likelihood) or ``ctc``; ``supervision`` ``frames`` (frame labels) or ``transcript`` (only the order
+    of sub-actions; HMM head only, CTC always uses the transcript); ``frame_stride`` averages that many
+    120 Hz feature frames into one network step.
+    """
+
+    name: str = "hmm"
+    kind: str = "hmm"
+    modalities: list[str] = field(default_factory=lambda: ["audio"])
+    fusion: str = "early"
+    hmm: HMMConfig = field(default_factory=HMMConfig)
+    encoder: SequenceEncoderConfig = field(default_factory=SequenceEncoderConfig)
+    head: str = "hmm"
+    supervision: str = "frames"
+    frame_stride: int = 4
 
 
 @dataclass
@@ -131,16 +239,28 @@ class EvalConfig:
 
 @dataclass
 class TaskConfig:
+    """The task family: ``categorize`` (exploration data) or ``segment`` (cereal recordings).
+
+    ``label`` names a run within its model's folder (``outputs/<task>/<data>/<model>/<label>/``): the
+    behavior for categorization, the feature setting for segmentation.
+    """
+
     name: str = "categorize"
+    label: str = "${behavior.name}"
 
 
 @dataclass
 class TrainConfig:
+    """The top level. ``data`` and ``model`` differ by task family: each of their YAML files names its
+    schema in its defaults list (``exploration_schema``, ``cereal_schema``, ``classifier_schema``,
+    ``segmenter_schema``), so their keys are checked too. ``behavior`` applies to exploration data only.
+    """
+
     task: TaskConfig = field(default_factory=TaskConfig)
-    data: DataConfig = field(default_factory=DataConfig)
+    data: Any = MISSING
     behavior: BehaviorConfig = field(default_factory=BehaviorConfig)
     cv: CVConfig = field(default_factory=CVConfig)
-    model: ModelConfig = field(default_factory=ModelConfig)
+    model: Any = MISSING
     optim: OptimConfig = field(default_factory=OptimConfig)
     trainer: TrainerConfig = field(default_factory=TrainerConfig)
     callbacks: CallbacksConfig = field(default_factory=CallbacksConfig)
@@ -154,7 +274,12 @@ class TrainConfig:
 
 def register() -> None:
     """Register the schemas (idempotent); `train.py` and the tests call it before composing."""
-    ConfigStore.instance().store(name="train_schema", node=TrainConfig)
+    store = ConfigStore.instance()
+    store.store(name="train_schema", node=TrainConfig)
+    store.store(group="data", name="exploration_schema", node=DataConfig)
+    store.store(group="data", name="cereal_schema", node=CerealDataConfig)
+    store.store(group="model", name="classifier_schema", node=ModelConfig)
+    store.store(group="model", name="segmenter_schema", node=SegmentModelConfig)
 
 
 register()

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mmnet.data.splits import Fold, group_folds, object_folds
+from mmnet.data.splits import Fold, group_folds, object_folds, random_splits
 
 CY101_OBJECTS = (Path(__file__).parent / "data" / "cy101_objects.txt").read_text().split()
 EXECUTIONS = 5
@@ -174,3 +174,35 @@ def test_fold_rejects_overlap():
         Fold(0, rows, np.array([5]), np.array([7]), ("a",), ("b",), ("b",))
     with pytest.raises(ValueError, match="sorted"):
         Fold(0, rows[::-1].copy(), np.array([5]), np.array([7]), ("a",), ("b",), ("c",))
+
+
+def test_random_splits_are_disjoint_seeded_and_differ_between_repeats():
+    ids = [f"s{s}/r{r}" for s in range(8) for r in range(6)]
+    folds = random_splits(ids, repeats=10, test_fraction=0.25, val_fraction=0.2, seed=3)
+    assert len(folds) == 10
+    for fold in folds:
+        assert (len(fold.test), len(fold.val), len(fold.train)) == (12, 7, 29)
+        assert sorted(np.concatenate([fold.train, fold.val, fold.test]).tolist()) == list(range(48))
+    assert len({tuple(f.test) for f in folds}) == 10
+    again = random_splits(ids, repeats=10, test_fraction=0.25, val_fraction=0.2, seed=3)
+    assert all(
+        np.array_equal(a.test, b.test) and np.array_equal(a.val, b.val)
+        for a, b in zip(folds, again, strict=True)
+    )
+    other = random_splits(ids, repeats=1, test_fraction=0.25, val_fraction=0.2, seed=4)
+    assert not np.array_equal(other[0].test, folds[0].test)
+
+
+@pytest.mark.parametrize(
+    ("ids", "kwargs", "message"),
+    [
+        (["a", "a", "b"], {}, "distinct"),
+        (["a", "b", "c"], {"test_fraction": 1.0}, "test_fraction"),
+        (["a", "b"], {}, "too few"),
+        (["a", "b", "c"], {"repeats": 0}, "repeats"),
+    ],
+)
+def test_random_splits_reject_bad_arguments(ids, kwargs, message):
+    args = {"repeats": 2, "test_fraction": 0.3, "val_fraction": 0.3} | kwargs
+    with pytest.raises(ValueError, match=message):
+        random_splits(ids, **args)

@@ -1,4 +1,7 @@
 # The real CY101 recordings: python train.py data=cy101 data.root=/path/to/CY101
+defaults:
+  - exploration_schema
+  - _self_
 name: cy101
 layout: cy101
 root: ???

@@ -1,4 +1,7 @@
 # Synthetic CY101, generated under data/ on first use (python -m mmnet.data.synth explore).
+defaults:
+  - exploration_schema
+  - _self_
 name: cy101_synth
 layout: cy101
 root: data/cy101_synth

@@ -1,5 +1,6 @@
 # The paper's audio CNN alone.
 defaults:
+  - classifier_schema
   - fusion: single
 name: audio
 modalities: [audio]

@@ -1,5 +1,6 @@
 # The paper's haptic CNN alone.
 defaults:
+  - classifier_schema
   - fusion: single
 name: haptic
 modalities: [haptic]

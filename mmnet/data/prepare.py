@@ -13,7 +13,7 @@ from mmnet.data.cache import FeatureCache
 from mmnet.data.features import ExplorationFeatures
 from mmnet.data.featureset import FeatureSet
 from mmnet.data.layouts.cy101 import Index, read_cy101
-from mmnet.data.splits import Fold, group_folds, object_folds
+from mmnet.data.splits import Fold, group_folds, object_folds, select_folds
 from mmnet.data.synth.explore import ExploreSettings, generate, generated_behaviors
 
 log = logging.getLogger(__name__)
@@ -69,14 +69,7 @@ def prepare_data(cfg: DictConfig) -> PreparedData:
         folds = group_folds(features.objects, cfg.cv.k)
     else:
         raise ValueError(f"cv.kind={cfg.cv.kind!r}: expected 'object' or 'group'")
-    if cfg.cv.folds is not None:
-        unknown = sorted(set(cfg.cv.folds) - set(range(len(folds))))
-        if unknown:
-            raise ValueError(
-                f"cv.folds={list(cfg.cv.folds)}: folds {unknown} do not exist (0..{len(folds) - 1})"
-            )
-        folds = [folds[i] for i in cfg.cv.folds]
-    return PreparedData(b, index, features, folds)
+    return PreparedData(b, index, features, select_folds(folds, cfg.cv.folds))
 
 
 def summary(data: PreparedData) -> dict:

@@ -17,6 +17,11 @@ Group k-fold for other datasets (subjects of the cereal recordings), :func:`grou
 distinct groups are dealt round-robin to ``k`` fold-groups (group ``j`` goes to fold-group ``j mod k``);
 fold ``i`` tests fold-group ``i``, validates on fold-group ``(i + 1) mod k`` and trains on the rest.
 
+Random splits for the cereal paper's protocol ("executed 10 times by randomizing the training and testing
+data set and the results are averaged"), :func:`random_splits`: split ``i`` draws, with a generator seeded
+by ``(seed, i)``, a random ``test_fraction`` of the recordings to test and a random ``val_fraction`` of the
+rest to validate; recordings, not subjects, are the unit, so a subject may appear in training and test.
+
 Rows are recordings: a group appears on as many rows as it has recordings (executions, trials), and
 all rows of a group fall in the same split.
 """
@@ -146,6 +151,60 @@ def group_folds(groups: Sequence[str], k: int) -> list[Fold]:
         )
     dealt = [distinct[j::k] for j in range(k)]
     return [_fold(i, groups, dealt[i], dealt[(i + 1) % k]) for i in range(k)]
+
+
+def random_splits(
+    recordings: Sequence[str], repeats: int, test_fraction: float, val_fraction: float, seed: int = 0
+) -> list[Fold]:
+    """Random train/validation/test splits of the recordings (the module docstring gives the rule).
+
+    Args:
+        recordings: ``[N]`` distinct recording ids.
+        repeats: the number of splits.
+        test_fraction: the fraction of the recordings tested in each split, in (0, 1).
+        val_fraction: the fraction of the remaining recordings that validates, in (0, 1).
+        seed: the base seed; split ``i`` uses ``numpy.random.default_rng((seed, i))``.
+
+    Raises:
+        ValueError: for repeated ids, fractions outside (0, 1), ``repeats < 1``, or so few recordings that a
+            split would be empty.
+    """
+    ids = list(recordings)
+    if len(set(ids)) != len(ids):
+        raise ValueError("random_splits needs distinct recording ids")
+    if repeats < 1:
+        raise ValueError(f"random_splits needs repeats >= 1, got {repeats}")
+    for name, value in (("test_fraction", test_fraction), ("val_fraction", val_fraction)):
+        if not 0.0 < value < 1.0:
+            raise ValueError(f"{name} must lie in (0, 1), got {value}")
+    n_test = max(1, int(round(test_fraction * len(ids))))
+    n_val = max(1, int(round(val_fraction * (len(ids) - n_test))))
+    if len(ids) - n_test - n_val < 1:
+        raise ValueError(
+            f"{len(ids)} recordings are too few for test_fraction={test_fraction} and "
+            f"val_fraction={val_fraction}: a split would have no training recording"
+        )
+    folds = []
+    for i in range(repeats):
+        order = np.random.default_rng((seed, i)).permutation(len(ids))
+        test = [ids[j] for j in order[:n_test]]
+        val = [ids[j] for j in order[n_test : n_test + n_val]]
+        folds.append(_fold(i, ids, test, val))
+    return folds
+
+
+def select_folds(folds: list[Fold], wanted: Sequence[int] | None) -> list[Fold]:
+    """The folds named by ``cv.folds`` (all when None).
+
+    Raises:
+        ValueError: naming the folds that do not exist.
+    """
+    if wanted is None:
+        return folds
+    unknown = sorted(set(wanted) - set(range(len(folds))))
+    if unknown:
+        raise ValueError(f"cv.folds={list(wanted)}: folds {unknown} do not exist (0..{len(folds) - 1})")
+    return [folds[i] for i in wanted]
 
 
 def _fold(index: int, groups: Sequence[str], test: Sequence[str], val: Sequence[str]) -> Fold:

@@ -1,0 +1,17 @@
+# Real 'making cereal' recordings in mmnet's cereal layout (see mmnet/data/layouts/cereal.py):
+# python train.py task=segment data=cereal data.root=/path/to/cereal
+defaults:
+  - cereal_schema
+  - _self_
+name: cereal
+layout: cereal
+root: ???
+on_bad: error
+generate: null
+features:
+  audio_coefficients: 5
+  pose: d
+  channel: 0
+batch_size: 4
+num_workers: 2
+pin_memory: true
