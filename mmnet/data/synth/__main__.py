@@ -1,4 +1,7 @@
-"""``python -m mmnet.data.synth explore --out DIR [--behaviors shake,lift] [--objects-per-category 5] ...``"""
+"""``python -m mmnet.data.synth explore --out DIR [--behaviors shake,lift] [--objects-per-category 5] ...``
+
+``python -m mmnet.data.synth cereal --out DIR [--subjects 8] [--recordings-per-subject 6] [--seed 0]``
+"""
 
 from __future__ import annotations
 
@@ -7,6 +10,8 @@ import sys
 import time
 
 from mmnet.data.behaviors import behavior
+from mmnet.data.synth.cereal import CerealSettings
+from mmnet.data.synth.cereal import generate as generate_cereal
 from mmnet.data.synth.explore import ExploreSettings, generate
 from mmnet.data.synth.objects import PROTOTYPES
 
@@ -34,6 +39,19 @@ def _explore(args: argparse.Namespace) -> None:
     print(f"total {time.perf_counter() - started:.1f} s -> {args.out}")
 
 
+def _cereal(args: argparse.Namespace) -> None:
+    settings = CerealSettings(
+        seed=args.seed, subjects=args.subjects, recordings_per_subject=args.recordings_per_subject
+    )
+    started = time.perf_counter()
+    written = generate_cereal(args.out, settings, workers=args.workers, progress=not args.quiet)
+    if written:
+        print(f"{len(written)} recordings written")
+    else:
+        print(f"{args.out}: already complete for these settings")
+    print(f"total {time.perf_counter() - started:.1f} s -> {args.out}")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m mmnet.data.synth", description=__doc__)
     sub = parser.add_subparsers(dest="dataset", required=True)
@@ -48,9 +66,18 @@ def main(argv: list[str] | None = None) -> int:
     explore.add_argument("--seed", type=int, default=0)
     explore.add_argument("--workers", type=int, default=0, help="processes (default: one per core)")
     explore.add_argument("--quiet", action="store_true", help="no progress bar")
+    cereal = sub.add_parser(
+        "cereal", help="'making cereal' recordings (4-channel audio, object poses, labels)"
+    )
+    cereal.add_argument("--out", required=True, help="dataset root to write")
+    cereal.add_argument("--subjects", type=int, default=8)
+    cereal.add_argument("--recordings-per-subject", type=int, default=6)
+    cereal.add_argument("--seed", type=int, default=0)
+    cereal.add_argument("--workers", type=int, default=0, help="processes (default: one per core)")
+    cereal.add_argument("--quiet", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     try:
-        _explore(args)
+        {"explore": _explore, "cereal": _cereal}[args.dataset](args)
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
