@@ -67,19 +67,20 @@ def write_json(path: Path, obj) -> None:
     tmp.replace(path)
 
 
-def _save_torch(path: Path, obj) -> None:
+def save_torch(path: Path, obj) -> None:
     tmp = path.with_name(path.name + f".tmp-{os.getpid()}")
     torch.save(obj, tmp)
     tmp.replace(path)
 
 
-def _trainer(cfg: DictConfig, fold_dir: Path) -> lightning.Trainer:
+def make_trainer(cfg: DictConfig, fold_dir: Path, monitor: str = "val_acc") -> lightning.Trainer:
+    """The fold's Lightning trainer: best (by ``monitor``, maximised) and last checkpoints, TensorBoard."""
     t = cfg.trainer
     callbacks = [
         ModelCheckpoint(
             dirpath=fold_dir / "checkpoints",
             filename="best",
-            monitor="val_acc",
+            monitor=monitor,
             mode="max",
             save_last=True,
             auto_insert_metric_name=False,
@@ -87,7 +88,7 @@ def _trainer(cfg: DictConfig, fold_dir: Path) -> lightning.Trainer:
     ]
     if cfg.callbacks.early_stopping.enabled:
         callbacks.append(
-            EarlyStopping(monitor="val_acc", mode="max", patience=cfg.callbacks.early_stopping.patience)
+            EarlyStopping(monitor=monitor, mode="max", patience=cfg.callbacks.early_stopping.patience)
         )
     if cfg.progress:
         callbacks.append(RichProgressBar(leave=False))
@@ -177,7 +178,7 @@ def run_fold(
         weight_decay=cfg.optim.weight_decay,
         label_smoothing=cfg.optim.label_smoothing,
     )
-    trainer = _trainer(cfg, fold_dir)
+    trainer = make_trainer(cfg, fold_dir)
     last = fold_dir / "checkpoints" / "last.ckpt"
     trainer.fit(task, datamodule, ckpt_path=str(last) if last.is_file() else None)
     if not trainer.is_global_zero:
@@ -186,7 +187,7 @@ def run_fold(
     task = ClassificationTask.load_from_checkpoint(best, map_location="cpu") if best.is_file() else task
     fractions = [float(f) for f in np.linspace(0.1, 1.0, cfg.eval.time_steps)]
     predictions = _predict(task, datamodule, fractions)
-    _save_torch(fold_dir / "predictions.pt", predictions)
+    save_torch(fold_dir / "predictions.pt", predictions)
     metrics = {
         "fold": fold.index,
         "test_objects": list(fold.test_groups),
@@ -226,11 +227,20 @@ def aggregate(per_fold: list[dict], classes: list[str]) -> dict:
 
 
 def train(cfg: DictConfig, output_dir: Path | str | None = None) -> dict:
-    """Prepare the data, run every configured fold, write ``results.json``; returns the results."""
+    """Run the configured task's cross-validation, write ``results.json``; returns the results.
+
+    ``task=categorize`` runs below; ``task=segment`` runs `mmnet.run_segment.train_segmentation`.
+    """
+    run_dir = Path(output_dir) if output_dir is not None else Path(cfg.output_dir)
+    if cfg.task.name == "segment":
+        from mmnet.run_segment import train_segmentation
+
+        return train_segmentation(cfg, run_dir)
+    if cfg.task.name != "categorize":
+        raise ValueError(f"task.name={cfg.task.name!r}: expected 'categorize' or 'segment'")
     data = prepare_data(cfg)
     info = summary(data)
     _print_summary(info)
-    run_dir = Path(output_dir) if output_dir is not None else Path(cfg.output_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     write_json(run_dir / "data_summary.json", info)
     write_json(run_dir / "skipped.json", info["skipped"])

@@ -1,4 +1,4 @@
-"""Shared fixtures: a tiny synthetic CY101 root generated once per test session."""
+"""Shared fixtures: tiny synthetic CY101 and cereal roots generated once per test session."""
 
 from __future__ import annotations
 
@@ -8,6 +8,8 @@ from pathlib import Path
 import pytest
 
 from mmnet.data.behaviors import behavior
+from mmnet.data.synth.cereal import CerealSettings
+from mmnet.data.synth.cereal import generate as generate_cereal
 from mmnet.data.synth.explore import ExploreSettings, generate
 
 TINY = ExploreSettings(seed=0, objects_per_category=5, trials=1, categories=("ball", "can", "cup"))
@@ -28,3 +30,14 @@ def tiny_copy(tiny_root, tmp_path) -> Path:
     copy = tmp_path / "root"
     shutil.copytree(tiny_root, copy)
     return copy
+
+
+CEREAL_TINY = CerealSettings(seed=0, subjects=3, recordings_per_subject=2)
+
+
+@pytest.fixture(scope="session")
+def cereal_runs_root(tmp_path_factory) -> Path:
+    """Synthetic cereal recordings for the segmentation runs: 3 subjects x 2 recordings (about 15 s)."""
+    root = tmp_path_factory.mktemp("cereal_runs") / "cereal"
+    generate_cereal(root, CEREAL_TINY, workers=1, progress=False)
+    return root

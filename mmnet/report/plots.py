@@ -84,3 +84,43 @@ def accuracy_over_time_figure(
     for ax in list(axes.flat)[len(behaviors) :]:
         ax.set_visible(False)
     return fig
+
+
+def timeline_figure(
+    recordings: Sequence[tuple[str, np.ndarray, np.ndarray]],
+    classes: Sequence[str],
+    rate_hz: float,
+    title: str = "",
+) -> Figure:
+    """True vs predicted segments per recording: ``(name, true [T], predicted [T])`` class indices at
+    ``rate_hz``, one pair of colour bars per recording (top: true, bottom: predicted)."""
+    from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Patch
+
+    colours = [f"C{i}" for i in range(len(classes))]
+    cmap = ListedColormap(colours)
+    n = max(1, len(recordings))
+    longest = max((len(t) for _, t, _ in recordings), default=1) / rate_hz
+    fig = Figure(figsize=(min(16.0, 3.0 + 0.25 * longest), 0.9 * n + 1.2), layout="constrained")
+    axes = fig.subplots(n, 1, squeeze=False)[:, 0]
+    for ax, (name, true, pred) in zip(axes, recordings, strict=False):
+        rows = np.stack([np.asarray(true), np.asarray(pred)])
+        extent = (0.0, rows.shape[1] / rate_hz, 1.5, -0.5)
+        ax.imshow(
+            rows,
+            aspect="auto",
+            cmap=cmap,
+            vmin=-0.5,
+            vmax=len(classes) - 0.5,
+            extent=extent,
+            interpolation="nearest",
+        )
+        ax.set_yticks([0, 1], ["true", "predicted"], fontsize=7)
+        ax.set_ylabel(name, rotation=0, ha="right", va="center", fontsize=8)
+        ax.tick_params(axis="x", labelsize=7)
+    axes[-1].set_xlabel("time (s)")
+    handles = [Patch(color=c, label=name) for c, name in zip(colours, classes, strict=True)]
+    fig.legend(handles=handles, loc="outside lower center", ncols=min(len(classes), 7), fontsize=7)
+    if title:
+        fig.suptitle(title, fontsize=9)
+    return fig

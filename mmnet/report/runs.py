@@ -16,6 +16,7 @@ import torch
 from omegaconf import OmegaConf
 
 from mmnet.data.behaviors import BEHAVIORS
+from mmnet.report.segment import is_segment_results
 
 BEHAVIOR_ORDER: tuple[str, ...] = tuple(BEHAVIORS)
 """Table rows in the paper's order: press, grasp, hold, lift, drop, poke, push, shake, tap, look."""
@@ -144,7 +145,8 @@ def _with_labels(runs: list[Run], root: Path) -> list[Run]:
 
 
 def find_runs(root: Path | str) -> list[Run]:
-    """Every run at or under ``root`` (a run folder or a sweep), sorted by behavior then model.
+    """Every categorization run at or under ``root`` (a run folder or a sweep), sorted by behavior then
+    model; segmentation runs are `mmnet.report.segment`'s.
 
     Raises:
         FileNotFoundError: naming ``root`` when it does not exist or holds no ``results.json``.
@@ -153,9 +155,11 @@ def find_runs(root: Path | str) -> list[Run]:
     root = Path(root)
     if not root.is_dir():
         raise FileNotFoundError(f"run folder {root} does not exist")
-    paths = sorted(p.parent for p in root.rglob("results.json"))
+    paths = sorted(p.parent for p in root.rglob("results.json") if not is_segment_results(p))
     if not paths:
-        raise FileNotFoundError(f"no results.json at or under {root}: is it a finished run or sweep?")
+        raise FileNotFoundError(
+            f"no categorization results.json at or under {root}: is it a finished run or sweep?"
+        )
     runs = _with_labels([_read_run(p) for p in paths], root)
     return sorted(runs, key=lambda r: (behavior_key(r.behavior), model_key(r.model), r.label))
 

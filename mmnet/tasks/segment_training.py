@@ -1,0 +1,64 @@
+"""One fold of a neural segmentation model: train with Lightning, select on validation, decode at 120 Hz."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import lightning
+from omegaconf import DictConfig, OmegaConf
+
+from mmnet.data.cereal_datamodule import CerealDataModule, unpool_labels
+from mmnet.data.cereal_prepare import PreparedCereal
+from mmnet.data.cereal_views import ViewSpec
+from mmnet.data.splits import Fold
+from mmnet.tasks.segment import SegmentationTask
+
+
+def decode_recordings(task: SegmentationTask, datamodule: CerealDataModule, split: str) -> dict:
+    """Per recording of ``split``: true and predicted 120 Hz frame labels (``predictions.pt`` format)."""
+    task.eval()
+    loader = getattr(datamodule, f"{split}_dataloader")()
+    recordings = {r.id: r for r in getattr(datamodule, f"{split}_recordings")}
+    frames = []
+    for batch in loader:
+        batch = {k: v.to(task.device) if hasattr(v, "to") else v for k, v in batch.items()}
+        pred = task.decode(batch).cpu().numpy()
+        for b, rid in enumerate(batch["id"]):
+            r = recordings[rid]
+            n = int(batch["lengths"][b])
+            full = unpool_labels(pred[b, :n], datamodule.stride, len(r))
+            frames.append(
+                {"id": r.id, "subject": r.subject, "times_s": r.times_s, "true": r.labels, "pred": full}
+            )
+    return {"classes": task.classes, "frames": frames, "isolated": None}
+
+
+def fit_and_predict(
+    cfg: DictConfig, spec: ViewSpec, data: PreparedCereal, fold: Fold, fold_dir: Path
+) -> tuple[dict, dict]:
+    """Train on the fold's training recordings, keep the best checkpoint by validation frame accuracy,
+    decode validation and test; a rerun resumes from ``last.ckpt``. Returns ``({}, {})`` off rank 0."""
+    from mmnet.run import make_trainer
+
+    lightning.seed_everything(cfg.seed + fold.index, workers=True, verbose=False)
+    datamodule = CerealDataModule(
+        data.recordings,
+        fold,
+        spec,
+        frame_stride=cfg.model.frame_stride,
+        batch_size=cfg.data.batch_size,
+        num_workers=cfg.data.num_workers,
+        pin_memory=cfg.data.pin_memory,
+        seed=cfg.seed + fold.index,
+    )
+    model_cfg = {k: v for k, v in OmegaConf.to_container(cfg.model, resolve=True).items() if k != "name"}
+    task = SegmentationTask(datamodule.spec, model_cfg, lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay)
+    trainer = make_trainer(cfg, fold_dir, monitor="val_frame_acc")
+    last = fold_dir / "checkpoints" / "last.ckpt"
+    trainer.fit(task, datamodule, ckpt_path=str(last) if last.is_file() else None)
+    if not trainer.is_global_zero:
+        return {}, {}
+    best = fold_dir / "checkpoints" / "best.ckpt"
+    if best.is_file():
+        task = SegmentationTask.load_from_checkpoint(best, map_location="cpu")
+    return decode_recordings(task, datamodule, "val"), decode_recordings(task, datamodule, "test")
