@@ -1,6 +1,8 @@
 """``python -m mmnet.data.synth explore --out DIR [--behaviors shake,lift] [--objects-per-category 5] ...``
 
 ``python -m mmnet.data.synth cereal --out DIR [--subjects 8] [--recordings-per-subject 6] [--seed 0]``
+
+``python -m mmnet.data.synth bottles --out DIR [--trials 20] [--seed 0] [--contents pill,..] [--actions ..]``
 """
 
 from __future__ import annotations
@@ -10,6 +12,9 @@ import sys
 import time
 
 from mmnet.data.behaviors import behavior
+from mmnet.data.layouts.bottles import ACTIONS, CONTENTS
+from mmnet.data.synth.bottles import BottleSettings
+from mmnet.data.synth.bottles import generate as generate_bottles
 from mmnet.data.synth.cereal import CerealSettings
 from mmnet.data.synth.cereal import generate as generate_cereal
 from mmnet.data.synth.explore import ExploreSettings, generate
@@ -52,6 +57,26 @@ def _cereal(args: argparse.Namespace) -> None:
     print(f"total {time.perf_counter() - started:.1f} s -> {args.out}")
 
 
+def _names(text: str, default: tuple[str, ...]) -> tuple[str, ...]:
+    return tuple(n.strip() for n in text.split(",") if n.strip()) or default
+
+
+def _bottles(args: argparse.Namespace) -> None:
+    settings = BottleSettings(
+        seed=args.seed,
+        trials=args.trials,
+        contents=_names(args.contents, CONTENTS),
+        actions=_names(args.actions, ACTIONS),
+    )
+    started = time.perf_counter()
+    written = generate_bottles(args.out, settings, workers=args.workers, progress=not args.quiet)
+    if written:
+        print(f"{len(written)} clips written")
+    else:
+        print(f"{args.out}: already complete for these settings")
+    print(f"total {time.perf_counter() - started:.1f} s -> {args.out}")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m mmnet.data.synth", description=__doc__)
     sub = parser.add_subparsers(dest="dataset", required=True)
@@ -75,9 +100,17 @@ def main(argv: list[str] | None = None) -> int:
     cereal.add_argument("--seed", type=int, default=0)
     cereal.add_argument("--workers", type=int, default=0, help="processes (default: one per core)")
     cereal.add_argument("--quiet", action="store_true", help="no progress bar")
+    bottles = sub.add_parser("bottles", help="medicine bottles: 6 s clips of 4 actions per content and fill")
+    bottles.add_argument("--out", required=True, help="dataset root to write")
+    bottles.add_argument("--trials", type=int, default=20, help="executions per bottle and action")
+    bottles.add_argument("--seed", type=int, default=0)
+    bottles.add_argument("--contents", default="", help="comma-separated subset of the 12 contents")
+    bottles.add_argument("--actions", default="", help="comma-separated subset of yaw, roll, pitch, shake")
+    bottles.add_argument("--workers", type=int, default=0, help="processes (default: one per core)")
+    bottles.add_argument("--quiet", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     try:
-        {"explore": _explore, "cereal": _cereal}[args.dataset](args)
+        {"explore": _explore, "cereal": _cereal, "bottles": _bottles}[args.dataset](args)
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
