@@ -8,6 +8,7 @@ defaults:
   - optim: adam
   - trainer: default
   - callbacks: default
+  - action: null        # bottle data only (task=contents picks all)
   - task: categorize   # after the groups it may override (task=segment picks cereal data and HMMs)
   - _self_
   - experiment: null

@@ -88,12 +88,70 @@ class CerealDataConfig:
 
 
 @dataclass
+class BottleSynthConfig:
+    """Settings of the synthetic bottle generator (`mmnet.data.synth.bottles`)."""
+
+    seed: int = 0
+    trials: int = 20
+
+
+@dataclass
+class BottleFeaturesConfig:
+    """Clip features: 21 MFCC per 30 ms Hamming window every 15 ms (Bi-GRU) and VGGish log-mel patches.
+
+    ``noise_threshold_db``: the paper's noise threshold, frames quieter than it (dB re full scale)
+    dropped; null keeps every frame.
+    """
+
+    noise_threshold_db: float | None = None
+
+
+@dataclass
+class BottleDataConfig:
+    """A bottle-contents dataset (bottles layout): 6 s clips of content x fill x action x trial."""
+
+    name: str = MISSING
+    layout: str = "bottles"
+    root: str = MISSING
+    on_bad: str = "error"
+    generate: BottleSynthConfig | None = None
+    features: BottleFeaturesConfig = field(default_factory=BottleFeaturesConfig)
+    batch_size: int = 32
+    num_workers: int = 0
+    pin_memory: bool = False
+
+
+@dataclass
+class ContentsModelConfig:
+    """A bottle-contents classifier: ``bigru`` (the paper's Bi-GRU over MFCC frames) or ``vggish`` (the
+    VGGish architecture trained from scratch on log-mel patches; ``width`` scales its channels: 1.0 is the
+    published network)."""
+
+    name: str = "bigru"
+    kind: str = "bigru"
+    hidden: int = 128
+    layers: int = 2
+    dropout: float = 0.1
+    width: float = 1.0
+
+
+@dataclass
+class ActionConfig:
+    """The manipulation action(s) a contents model hears: yaw, roll, pitch, shake, or all (one random
+    segment of each of the four, concatenated)."""
+
+    name: str = MISSING
+
+
+@dataclass
 class CVConfig:
     """Cross-validation.
 
-    ``kind``: ``object`` (CY101 object-based k-fold), ``group`` (subject-based k-fold) or ``random``
-    (the cereal paper's protocol: ``repeats`` random splits of the recordings, ``test_fraction`` of them
-    tested, ``val_fraction`` of the rest validating, drawn with ``seed``). ``folds`` null runs them all.
+    ``kind``: ``object`` (CY101 object-based k-fold), ``group`` (subject-based k-fold), ``random`` (the
+    cereal paper's protocol: ``repeats`` random splits of the recordings, ``test_fraction`` of them tested,
+    ``val_fraction`` of the rest validating, drawn with ``seed``) or ``per_class`` (the bottle paper's
+    5:1 train/test split per class by trial, ``repeats`` splits drawn with seeds ``seed + i``, a 4:1 split
+    of the training trials validating). ``folds`` null runs them all.
     """
 
     kind: str = "object"
@@ -252,8 +310,10 @@ class TaskConfig:
 @dataclass
 class TrainConfig:
     """The top level. ``data`` and ``model`` differ by task family: each of their YAML files names its
-    schema in its defaults list (``exploration_schema``, ``cereal_schema``, ``classifier_schema``,
-    ``segmenter_schema``), so their keys are checked too. ``behavior`` applies to exploration data only.
+    schema in its defaults list (``exploration_schema``, ``cereal_schema``, ``bottles_schema``,
+    ``classifier_schema``, ``segmenter_schema``, ``contents_schema``), so their keys are checked too.
+    ``behavior`` applies to exploration data only; ``action`` and ``target`` (``content`` or
+    ``content_fill``) to bottle data.
     """
 
     task: TaskConfig = field(default_factory=TaskConfig)
@@ -261,6 +321,8 @@ class TrainConfig:
     behavior: BehaviorConfig = field(default_factory=BehaviorConfig)
     cv: CVConfig = field(default_factory=CVConfig)
     model: Any = MISSING
+    action: ActionConfig | None = None
+    target: str = "content"
     optim: OptimConfig = field(default_factory=OptimConfig)
     trainer: TrainerConfig = field(default_factory=TrainerConfig)
     callbacks: CallbacksConfig = field(default_factory=CallbacksConfig)
@@ -280,6 +342,8 @@ def register() -> None:
     store.store(group="data", name="cereal_schema", node=CerealDataConfig)
     store.store(group="model", name="classifier_schema", node=ModelConfig)
     store.store(group="model", name="segmenter_schema", node=SegmentModelConfig)
+    store.store(group="data", name="bottles_schema", node=BottleDataConfig)
+    store.store(group="model", name="contents_schema", node=ContentsModelConfig)
 
 
 register()

@@ -229,15 +229,20 @@ def aggregate(per_fold: list[dict], classes: list[str]) -> dict:
 def train(cfg: DictConfig, output_dir: Path | str | None = None) -> dict:
     """Run the configured task's cross-validation, write ``results.json``; returns the results.
 
-    ``task=categorize`` runs below; ``task=segment`` runs `mmnet.run_segment.train_segmentation`.
+    ``task=categorize`` runs below; ``task=segment`` runs `mmnet.run_segment.train_segmentation`,
+    ``task=contents`` `mmnet.run_contents.train_contents`.
     """
     run_dir = Path(output_dir) if output_dir is not None else Path(cfg.output_dir)
     if cfg.task.name == "segment":
         from mmnet.run_segment import train_segmentation
 
         return train_segmentation(cfg, run_dir)
+    if cfg.task.name == "contents":
+        from mmnet.run_contents import train_contents
+
+        return train_contents(cfg, run_dir)
     if cfg.task.name != "categorize":
-        raise ValueError(f"task.name={cfg.task.name!r}: expected 'categorize' or 'segment'")
+        raise ValueError(f"task.name={cfg.task.name!r}: expected 'categorize', 'segment' or 'contents'")
     data = prepare_data(cfg)
     info = summary(data)
     _print_summary(info)

@@ -17,6 +17,7 @@ resumes from its ``last.ckpt``.
 
 from __future__ import annotations
 
+import json
 import logging
 from pathlib import Path
 
@@ -93,8 +94,6 @@ def as_tensors(obj):
 
 def run_fold(cfg: DictConfig, data: PreparedCereal, fold_index: int, run_dir: Path) -> dict:
     """Train, select and test one fold; reuse its metrics when it finished before."""
-    import json
-
     fold = next(f for f in data.folds if f.index == fold_index)
     fold_dir = run_dir / f"fold{fold.index}"
     metrics_path = fold_dir / "metrics.json"

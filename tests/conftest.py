@@ -41,3 +41,19 @@ def cereal_runs_root(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("cereal_runs") / "cereal"
     generate_cereal(root, CEREAL_TINY, workers=1, progress=False)
     return root
+
+
+@pytest.fixture(scope="session")
+def bottles_runs_root(tmp_path_factory) -> Path:
+    """Synthetic bottle clips for the contents runs: 3 contents x their fills x 4 actions x 6 trials."""
+    from mmnet.data.synth.bottles import BottleSettings
+    from mmnet.data.synth.bottles import generate as generate_bottles
+
+    root = tmp_path_factory.mktemp("bottles_runs") / "bottles"
+    generate_bottles(
+        root,
+        BottleSettings(seed=0, trials=6, contents=("empty", "pill", "tablet")),
+        workers=1,
+        progress=False,
+    )
+    return root

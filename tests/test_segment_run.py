@@ -49,7 +49,12 @@ def _cfg(root, cache, overrides):
 def test_segment_task_composes_its_data_model_and_folds():
     with initialize_config_dir(config_dir=CONF, version_base="1.3"):
         cfg = compose(config_name="train", overrides=["task=segment"])
-        assert (cfg.data.layout, cfg.model.name, cfg.cv.kind, cfg.task.label) == ("cereal", "hmm", "group", "a5_d")
+        assert (cfg.data.layout, cfg.model.name, cfg.cv.kind, cfg.task.label) == (
+            "cereal",
+            "hmm",
+            "group",
+            "a5_d",
+        )
         assert compose(config_name="train", overrides=["task=segment", "model=ctc"]).model.head == "ctc"
         assert compose(config_name="train").data.layout == "cy101"  # the default task is untouched
         with pytest.raises(ConfigCompositionException) as error:

@@ -1,7 +1,9 @@
-"""Atomic writes: a killed report leaves the old file or the new one, never half of one."""
+"""Atomic writes (a killed report leaves the old file or the new one, never half of one), and which task
+wrote a run's results."""
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 
@@ -34,3 +36,11 @@ def save_figure(fig: Figure, path: Path, dpi: int = 120) -> Path:
     finally:
         tmp.unlink(missing_ok=True)
     return path
+
+
+def task_of(results_path: Path) -> str:
+    """The task a ``results.json`` belongs to (``categorize`` when it does not say, or is unreadable)."""
+    try:
+        return str(json.loads(Path(results_path).read_text()).get("task", "categorize"))
+    except (json.JSONDecodeError, OSError):
+        return "categorize"

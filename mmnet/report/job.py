@@ -26,10 +26,11 @@ from omegaconf import MISSING, DictConfig, OmegaConf
 from mmnet.report import files
 from mmnet.report.ablation import AblationRow, modality_ablation
 from mmnet.report.combine import Combined, combine_behaviors
+from mmnet.report.contents import contents_report
 from mmnet.report.over_time import Curve, accuracy_over_time, curves_csv
 from mmnet.report.plots import accuracy_over_time_figure, confusion_figure, fscore_figure
 from mmnet.report.runs import Run, behavior_key, find_runs, labels_of
-from mmnet.report.segment import is_segment_results, segment_report
+from mmnet.report.segment import segment_report
 from mmnet.report.tables import metric_table
 
 if TYPE_CHECKING:
@@ -301,7 +302,8 @@ def evaluate(cfg: DictConfig, load_batches: LoadTestBatches | None = None) -> di
         file name -> path of every file written: ``accuracy_table.{md,csv}``, ``macro_f1_table.{md,csv}``,
         ``fscore_<behavior>.png``, ``confusion_<behavior>_<model>.png``, ``accuracy_over_time.{png,csv}``,
         and where they apply ``combined_behaviors.{md,csv}`` and ``modality_ablation.{md,csv}``; for
-        segmentation runs, the files of `mmnet.report.segment.segment_report`.
+        segmentation and contents runs, the files of `mmnet.report.segment.segment_report` and
+        `mmnet.report.contents.contents_report`.
 
     Raises:
         FileNotFoundError: naming ``run_dir`` when it holds no ``results.json``.
@@ -310,16 +312,17 @@ def evaluate(cfg: DictConfig, load_batches: LoadTestBatches | None = None) -> di
     out = root / "report"
     if not root.is_dir():
         raise FileNotFoundError(f"run folder {root} does not exist")
-    results = list(root.rglob("results.json"))
-    if any(is_segment_results(p) for p in results):
-        out.mkdir(parents=True, exist_ok=True)
-        written, table = segment_report(root, out)
-        print(f"segmentation runs under {root}\n\n{table}")
-        if all(is_segment_results(p) for p in results):
-            print(f"report: {len(written)} files in {out}")
-            return written
-    else:
-        written = {}
+    tasks = {files.task_of(p) for p in root.rglob("results.json")}
+    written: dict[str, Path] = {}
+    for task, report in (("segment", segment_report), ("contents", contents_report)):
+        if task in tasks:
+            out.mkdir(parents=True, exist_ok=True)
+            task_written, table = report(root, out)
+            written |= task_written
+            print(f"{task} runs under {root}\n\n{table}")
+    if tasks and "categorize" not in tasks:
+        print(f"report: {len(written)} files in {out}")
+        return written
     runs = find_runs(root)
     out.mkdir(parents=True, exist_ok=True)
     tables = {metric: metric_table(runs, metric) for metric in ("accuracy", "macro_f1")}

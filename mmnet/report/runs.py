@@ -16,7 +16,7 @@ import torch
 from omegaconf import OmegaConf
 
 from mmnet.data.behaviors import BEHAVIORS
-from mmnet.report.segment import is_segment_results
+from mmnet.report.files import task_of
 
 BEHAVIOR_ORDER: tuple[str, ...] = tuple(BEHAVIORS)
 """Table rows in the paper's order: press, grasp, hold, lift, drop, poke, push, shake, tap, look."""
@@ -146,7 +146,7 @@ def _with_labels(runs: list[Run], root: Path) -> list[Run]:
 
 def find_runs(root: Path | str) -> list[Run]:
     """Every categorization run at or under ``root`` (a run folder or a sweep), sorted by behavior then
-    model; segmentation runs are `mmnet.report.segment`'s.
+    model; segmentation and contents runs are `mmnet.report.segment`'s and `mmnet.report.contents`'s.
 
     Raises:
         FileNotFoundError: naming ``root`` when it does not exist or holds no ``results.json``.
@@ -155,7 +155,7 @@ def find_runs(root: Path | str) -> list[Run]:
     root = Path(root)
     if not root.is_dir():
         raise FileNotFoundError(f"run folder {root} does not exist")
-    paths = sorted(p.parent for p in root.rglob("results.json") if not is_segment_results(p))
+    paths = sorted(p.parent for p in root.rglob("results.json") if task_of(p) == "categorize")
     if not paths:
         raise FileNotFoundError(
             f"no categorization results.json at or under {root}: is it a finished run or sweep?"

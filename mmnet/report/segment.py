@@ -67,14 +67,6 @@ class SegmentRun:
         return [int(f["fold"]) for f in self.results["folds"]]
 
 
-def is_segment_results(path: Path) -> bool:
-    """Whether ``path`` (a ``results.json``) belongs to a segmentation run."""
-    try:
-        return json.loads(path.read_text()).get("task") == "segment"
-    except (json.JSONDecodeError, OSError):
-        return False
-
-
 def _label(path: Path, results: dict) -> str:
     """``hmm audio a5``, ``hmm audio+pose d early a5``, ``ctc audio+pose d+theta early a5 grammar``."""
     cfg_path = path / ".hydra" / "config.yaml"
@@ -97,7 +89,7 @@ def _label(path: Path, results: dict) -> str:
 
 def find_segment_runs(root: Path) -> list[SegmentRun]:
     """Every segmentation run at or under ``root``; labels made unique by the folder name."""
-    paths = sorted(p.parent for p in Path(root).rglob("results.json") if is_segment_results(p))
+    paths = sorted(p.parent for p in Path(root).rglob("results.json") if files.task_of(p) == "segment")
     runs = [SegmentRun(p, _label(p, r := json.loads((p / "results.json").read_text())), r) for p in paths]
     counts: dict[str, int] = {}
     for r in runs:

@@ -1,0 +1,2 @@
+# The four actions concatenated: one random segment of each, in the order yaw, roll, pitch, shake.
+name: all
