@@ -326,3 +326,21 @@ def test_bad_arguments_raise_value_error():
         singular.log_prob(torch.zeros(1, 2))
     with pytest.raises(ValueError, match="sequences must"):
         GaussianHMM(3, 2).score([torch.zeros(5, 2), torch.zeros(5, 3)])
+
+
+@pytest.mark.parametrize("emission", ["diag", "full"])
+def test_a_state_seen_by_almost_no_frame_keeps_its_parameters(emission):
+    """Posterior mass of 1e-200 frames makes the moments rounding error; the M-step must not break."""
+    from mmnet.models.hmm.emissions import DiagonalGaussian, FullGaussian
+
+    torch.manual_seed(0)
+    x = torch.randn(1, 50, 4, dtype=torch.float64) * 3 + 1
+    model = (FullGaussian if emission == "full" else DiagonalGaussian)(2, 4, dtype=torch.float64)
+    model.init_global(x[0])
+    before = [t.clone() for t in (model.means, model.covars)]
+    gamma = torch.zeros(1, 50, 2, dtype=torch.float64)
+    gamma[..., 0] = 1.0
+    gamma[0, 7, 1] = 1e-200
+    model.m_step(x, gamma)
+    assert torch.equal(model.means[1], before[0][1]) and torch.equal(model.covars[1], before[1][1])
+    assert torch.allclose(model.means[0], x[0].mean(0))

@@ -125,22 +125,34 @@ def _floor_eigenvalues(covars: Tensor, floor: float) -> Tensor:
     return covars
 
 
+MIN_POSTERIOR = 1e-8
+"""Expected frames below which a state's M-step keeps its parameters (see `_gaussian_update`)."""
+
+
 def _gaussian_update(
     stats: dict[str, Tensor], means: Tensor, covars: Tensor, min_covar: float
 ) -> tuple[Tensor, Tensor]:
     """ML means and covariances ``[K, D]``, ``[K, D(, D)]`` from :func:`_moments`; empty ``K`` keep theirs."""
     post, full = stats["post"], stats["sq"].dim() == 3
-    seen = post > torch.finfo(post.dtype).tiny
+    seen = post > MIN_POSTERIOR
     denom = post.clamp_min(torch.finfo(post.dtype).tiny)[:, None]
     new_means = stats["obs"] / denom
     if full:
         new_covars = stats["sq"] / denom[..., None] - new_means[:, :, None] * new_means[:, None, :]
-        new_covars = _floor_eigenvalues(0.5 * (new_covars + new_covars.mT), min_covar)
+        new_covars = 0.5 * (new_covars + new_covars.mT)
     else:
-        new_covars = (stats["sq"] / denom - new_means * new_means).clamp_min(min_covar)
+        new_covars = stats["sq"] / denom - new_means * new_means
+    # A state seen by almost no frame (posterior mass far below one frame) gives moments that are all
+    # rounding error, non-finite or ill-conditioned enough to break the eigendecomposition: it keeps its
+    # parameters, as a state seen by none does.
+    seen &= torch.isfinite(new_means).all(-1) & torch.isfinite(new_covars).flatten(1).all(-1)
     shape = (-1,) + (1,) * (covars.dim() - 1)
     new_means = torch.where(seen[:, None], new_means, means.double())
     new_covars = torch.where(seen.view(shape), new_covars, covars.double())
+    if full:
+        new_covars = _floor_eigenvalues(new_covars, min_covar)
+    else:
+        new_covars = new_covars.clamp_min(min_covar)
     return new_means, new_covars
 
 
