@@ -344,3 +344,17 @@ def test_a_state_seen_by_almost_no_frame_keeps_its_parameters(emission):
     model.m_step(x, gamma)
     assert torch.equal(model.means[1], before[0][1]) and torch.equal(model.covars[1], before[1][1])
     assert torch.allclose(model.means[0], x[0].mean(0))
+
+
+def test_baum_welch_leaves_out_a_sequence_without_a_path_instead_of_breaking_the_model(caplog):
+    """A chain 0 -> 1 -> 2 that must leave state 2 cannot emit 5 frames; 3 frames it can."""
+    model = GaussianHMM(3, 2, emission="diag", dtype=torch.float64)
+    model.init_left_to_right([torch.randn(30, 2, dtype=torch.float64)])
+    ninf = float("-inf")
+    model.log_trans.copy_(torch.tensor([[ninf, 0.0, ninf], [ninf, ninf, 0.0], [ninf, ninf, ninf]]))
+    sequences = [torch.randn(5, 2, dtype=torch.float64), torch.randn(3, 2, dtype=torch.float64)]
+    with caplog.at_level("WARNING"):
+        total = model.em_step(sequences)
+    assert np.isfinite(total) and "1 of 2 sequences have no finite path" in caplog.text
+    assert torch.isfinite(model.log_start.exp()).all() and torch.isfinite(model.emission.means).all()
+    assert torch.allclose(model.emission.means[0], sequences[1][0])

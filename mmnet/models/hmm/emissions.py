@@ -149,11 +149,8 @@ def _gaussian_update(
     shape = (-1,) + (1,) * (covars.dim() - 1)
     new_means = torch.where(seen[:, None], new_means, means.double())
     new_covars = torch.where(seen.view(shape), new_covars, covars.double())
-    if full:
-        new_covars = _floor_eigenvalues(new_covars, min_covar)
-    else:
-        new_covars = new_covars.clamp_min(min_covar)
-    return new_means, new_covars
+    floored = _floor_eigenvalues(new_covars, min_covar) if full else new_covars.clamp_min(min_covar)
+    return new_means, floored
 
 
 def _global_moments(x: Tensor, full: bool, min_covar: float) -> tuple[Tensor, Tensor]:

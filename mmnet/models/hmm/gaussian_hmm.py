@@ -10,6 +10,7 @@ trained labels' ``log_trans.exp()`` with :func:`mmnet.models.hmm.compose` and th
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Iterator, Sequence
 
 import torch
@@ -26,6 +27,8 @@ from mmnet.models.hmm.inference import forward, posteriors, viterbi
 from mmnet.models.hmm.topology import left_to_right
 
 __all__ = ["GaussianHMM", "pad_sequences"]
+
+log = logging.getLogger(__name__)
 
 EMISSIONS = ("diag", "full", "gmm")
 EMISSION_INITS = ("global", "segments")
@@ -202,18 +205,29 @@ class GaussianHMM(nn.Module):
         start = torch.zeros(self.n_states, dtype=torch.float64, device=self.log_start.device)
         trans = torch.zeros(self.n_states, self.n_states, dtype=torch.float64, device=start.device)
         stats: dict[str, Tensor] = {}
-        total = 0.0
+        total, skipped = 0.0, 0
         for _, x, lengths in self._batches(sequences, batch_size):
             gamma, xi_sum, log_likelihood = posteriors(
                 self.log_start, self.log_trans, self.emission.log_prob(x), lengths
             )
-            total += float(log_likelihood.double().sum())
+            # a sequence the model cannot produce at all (no finite path) carries no statistics
+            usable = torch.isfinite(log_likelihood)
+            skipped += int((~usable).sum())
+            gamma = torch.where(usable[:, None, None], gamma, 0.0)
+            xi_sum = torch.where(usable[:, None, None], xi_sum, 0.0)
+            total += float(log_likelihood[usable].double().sum())
             start += gamma[:, 0].double().sum(0)
             trans += xi_sum.double().sum(0)
             if "e" in self.params:
-                mask = torch.arange(x.shape[1], device=x.device) < lengths[:, None]
+                mask = (torch.arange(x.shape[1], device=x.device) < lengths[:, None]) & usable[:, None]
                 for key, value in self.emission.statistics(x, gamma, mask).items():
                     stats[key] = stats[key] + value if key in stats else value
+        if skipped:
+            log.warning(
+                "Baum-Welch: %d of %d sequences have no finite path; left out", skipped, len(sequences)
+            )
+        if not float(start.sum()) > 0:  # no usable sequence: nothing to re-estimate from
+            return total
         if "s" in self.params:
             self.log_start.copy_((start / start.sum()).log())
         if "t" in self.params:
