@@ -57,6 +57,7 @@ from mmnet.data.layouts.bottles import (
     find_clips,
 )
 from mmnet.data.synth.bottles_sound import render_clip
+from mmnet.data.synth.pool import run_jobs
 
 GENERATOR_VERSION = 1
 SETTINGS_FILE = "synth_settings.json"
@@ -197,7 +198,14 @@ def generate(
         (root / SETTINGS_FILE).write_text(json.dumps(_settings_json(settings), indent=2))
         jobs = [_Job(str(root), settings.seed, clip) for clip in clips if clip_file(*clip) not in done]
         written, saved = [], time.monotonic()
-        for file in _run(jobs, workers or min(multiprocessing.cpu_count(), 8), progress):
+        for file in run_jobs(
+            _run_job,
+            jobs,
+            workers or min(multiprocessing.cpu_count(), 8),
+            "bottle clips",
+            progress,
+            chunksize=4,
+        ):
             done.add(file)
             written.append(file)
             if time.monotonic() - saved > MANIFEST_EVERY_S:
@@ -206,26 +214,3 @@ def generate(
         _write_manifest(root, clips, done)
         shutil.rmtree(root / PARTIAL, ignore_errors=True)
     return sorted(written)
-
-
-def _run(jobs: list[_Job], workers: int, progress: bool) -> Iterator[str]:
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn, TimeRemainingColumn
-
-    columns = (
-        "[progress.description]{task.description}",
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-    )
-    with Progress(*columns, disable=not progress) as bar:
-        task = bar.add_task("bottle clips", total=len(jobs))
-        if workers <= 1 or len(jobs) <= 1:
-            for job in jobs:
-                yield _run_job(job)
-                bar.advance(task)
-            return
-        with multiprocessing.get_context("fork").Pool(workers) as pool:
-            for file in pool.imap_unordered(_run_job, jobs, chunksize=4):
-                yield file
-                bar.advance(task)

@@ -40,6 +40,7 @@ from mmnet.data.synth.cereal_events import RATE_HZ
 from mmnet.data.synth.cereal_scene import INSTANCES, Camera, draw_camera, scene_object, subject_style
 from mmnet.data.synth.cereal_script import Performance, perform
 from mmnet.data.synth.cereal_sound import array_audio
+from mmnet.data.synth.pool import run_jobs
 
 GENERATOR_VERSION = 1
 MANIFEST = "synth_manifest.json"
@@ -290,32 +291,11 @@ def generate(
             if recording_id(s, r) not in done
         ]
         written = []
-        for rec_id, truth in _run(jobs, workers or min(multiprocessing.cpu_count(), 8), progress):
+        for rec_id, truth in run_jobs(
+            _run_job, jobs, workers or min(multiprocessing.cpu_count(), 8), "cereal recordings", progress
+        ):
             done[rec_id] = truth
             written.append(rec_id)
             _write_manifest(root, settings, done)
         shutil.rmtree(root / PARTIAL, ignore_errors=True)
     return sorted(written)
-
-
-def _run(jobs: list[_Job], workers: int, progress: bool):
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn, TimeRemainingColumn
-
-    columns = (
-        "[progress.description]{task.description}",
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-    )
-    with Progress(*columns, disable=not progress) as bar:
-        task = bar.add_task("cereal recordings", total=len(jobs))
-        if workers <= 1 or len(jobs) <= 1:
-            for job in jobs:
-                yield _run_job(job)
-                bar.advance(task)
-            return
-        with multiprocessing.get_context("fork").Pool(workers) as pool:
-            for result in pool.imap_unordered(_run_job, jobs):
-                yield result
-                bar.advance(task)

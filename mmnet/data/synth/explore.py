@@ -25,6 +25,7 @@ import soundfile
 from mmnet.data.behaviors import BEHAVIORS, VIDEO_RATE_HZ, Behavior, behavior
 from mmnet.data.synth.motion import simulate
 from mmnet.data.synth.objects import PROTOTYPES, ObjectProps, draw_object
+from mmnet.data.synth.pool import run_jobs
 from mmnet.data.synth.render import behavior_frames
 from mmnet.data.synth.sound import AUDIO_RATE_HZ, behavior_audio
 from mmnet.data.synth.torque import behavior_torques
@@ -241,28 +242,7 @@ def _generate_behavior(root, settings, b, objects, parts, workers, progress) -> 
         for k in range(1, settings.trials + 1)
     ]
     started = time.perf_counter()
-    _run(jobs, workers, f"{b.name} ({b.folder})", progress)
+    for _ in run_jobs(write_recording, jobs, workers, f"{b.name} ({b.folder})", progress, chunksize=4):
+        pass
     _write_manifest(root, settings, sorted(generated_behaviors(root, settings) | {b.name}))
     return time.perf_counter() - started
-
-
-def _run(jobs: list[_Job], workers: int, label: str, progress: bool) -> None:
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn, TimeRemainingColumn
-
-    columns = (
-        "[progress.description]{task.description}",
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-    )
-    with Progress(*columns, disable=not progress) as bar:
-        task = bar.add_task(label, total=len(jobs))
-        if workers <= 1:
-            for job in jobs:
-                write_recording(job)
-                bar.advance(task)
-            return
-        with multiprocessing.get_context("fork").Pool(workers) as pool:
-            for _ in pool.imap_unordered(write_recording, jobs, chunksize=4):
-                bar.advance(task)
