@@ -28,10 +28,6 @@ class PreparedCereal:
     folds: list[Fold]
     skipped: list[Problem]
 
-    @property
-    def classes(self) -> tuple[str, ...]:
-        return CLASSES
-
 
 def _ensure_synthetic(cfg: DictConfig) -> None:
     from mmnet.data.synth.cereal import CerealSettings, generate

@@ -127,14 +127,6 @@ def views(
     return [np.concatenate([*parts_audio, scaler.pose(recording, p, columns)], axis=1) for p in pairs]
 
 
-def view_dim(spec: ViewSpec, n_pairs: int = 3) -> int:
-    """D of a view: audio columns plus pose columns (of one pair, or of all ``n_pairs`` concatenated)."""
-    audio = spec.audio_coefficients if "audio" in spec.modalities else 0
-    if "pose" not in spec.modalities:
-        return audio
-    return audio + len(spec.pose_columns) * (1 if spec.pair_specific else n_pairs)
-
-
 def label_segments(labels: np.ndarray) -> list[tuple[int, int, int]]:
     """Maximal runs of one class: ``(class index, start, end)`` with ``end`` exclusive, garbage included."""
     change = np.flatnonzero(np.diff(labels)) + 1
