@@ -31,14 +31,11 @@ red dates / wax pill under shake.
 from __future__ import annotations
 
 import csv
-import fcntl
 import json
 import multiprocessing
 import os
 import shutil
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -57,7 +54,7 @@ from mmnet.data.layouts.bottles import (
     find_clips,
 )
 from mmnet.data.synth.bottles_sound import render_clip
-from mmnet.data.synth.pool import run_jobs
+from mmnet.data.synth.pool import generation_lock, run_jobs
 
 GENERATOR_VERSION = 1
 SETTINGS_FILE = "synth_settings.json"
@@ -161,16 +158,6 @@ def generated_files(root: Path | str, settings: BottleSettings) -> set[str]:
     return {str(c.path.relative_to(root)) for c in find_clips(root) if c.path.is_file()}
 
 
-@contextmanager
-def _locked(root: Path) -> Iterator[None]:
-    with (root / ".synth.lock").open("w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)  # parallel jobs on a fresh root: one generates, the others wait
-        try:
-            yield
-        finally:
-            fcntl.flock(lock, fcntl.LOCK_UN)
-
-
 def generate(
     root: Path | str, settings: BottleSettings, workers: int | None = None, progress: bool = True
 ) -> list[str]:
@@ -193,7 +180,7 @@ def generate(
     if made is None and (root / MANIFEST).exists():
         raise ValueError(f"{root} holds a {MANIFEST} this generator did not write; choose another --out")
     root.mkdir(parents=True, exist_ok=True)
-    with _locked(root):
+    with generation_lock(root):
         done = generated_files(root, settings)
         (root / SETTINGS_FILE).write_text(json.dumps(_settings_json(settings), indent=2))
         jobs = [_Job(str(root), settings.seed, clip) for clip in clips if clip_file(*clip) not in done]

@@ -14,12 +14,10 @@ into place when complete; the manifest lists the completed ones, which a rerun s
 
 from __future__ import annotations
 
-import fcntl
 import json
 import multiprocessing
 import os
 import shutil
-from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -40,7 +38,7 @@ from mmnet.data.synth.cereal_events import RATE_HZ
 from mmnet.data.synth.cereal_scene import INSTANCES, Camera, draw_camera, scene_object, subject_style
 from mmnet.data.synth.cereal_script import Performance, perform
 from mmnet.data.synth.cereal_sound import array_audio
-from mmnet.data.synth.pool import run_jobs
+from mmnet.data.synth.pool import generation_lock, run_jobs
 
 GENERATOR_VERSION = 1
 MANIFEST = "synth_manifest.json"
@@ -253,16 +251,6 @@ def generated_recordings(root: Path | str, settings: CerealSettings) -> dict[str
     return {rec_id: truth for rec_id, truth in manifest["recordings"].items() if (root / rec_id).is_dir()}
 
 
-@contextmanager
-def _locked(root: Path):
-    with (root / ".synth.lock").open("w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)  # parallel jobs on a fresh root: one generates, the others wait
-        try:
-            yield
-        finally:
-            fcntl.flock(lock, fcntl.LOCK_UN)
-
-
 def generate(
     root: Path | str, settings: CerealSettings, workers: int | None = None, progress: bool = True
 ) -> list[str]:
@@ -283,7 +271,7 @@ def generate(
             f"{manifest.get('settings')}); choose another --out or delete it"
         )
     root.mkdir(parents=True, exist_ok=True)
-    with _locked(root):
+    with generation_lock(root):
         done = generated_recordings(root, settings)
         jobs = [
             _Job(str(root), settings.seed, s, r)

@@ -8,12 +8,10 @@ behavior generated alone is identical to the same behavior generated with the ot
 
 from __future__ import annotations
 
-import fcntl
 import json
 import multiprocessing
 import shutil
 import time
-from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from importlib import resources
 from pathlib import Path
@@ -25,7 +23,7 @@ import soundfile
 from mmnet.data.behaviors import BEHAVIORS, VIDEO_RATE_HZ, Behavior, behavior
 from mmnet.data.synth.motion import simulate
 from mmnet.data.synth.objects import PROTOTYPES, ObjectProps, draw_object
-from mmnet.data.synth.pool import run_jobs
+from mmnet.data.synth.pool import generation_lock, run_jobs
 from mmnet.data.synth.render import behavior_frames
 from mmnet.data.synth.sound import AUDIO_RATE_HZ, behavior_audio
 from mmnet.data.synth.torque import behavior_torques
@@ -216,21 +214,11 @@ def generate(
     timings = {}
     workers = workers or min(multiprocessing.cpu_count(), 8)
     for b in behaviors:
-        with _locked(root):  # parallel sweep jobs on a fresh root: one generates, the others wait for it
+        with generation_lock(root):
             if b.name in generated_behaviors(root, settings):
                 continue
             timings[b.name] = _generate_behavior(root, settings, b, objects, parts, workers, progress)
     return timings
-
-
-@contextmanager
-def _locked(root: Path):
-    with (root / ".synth.lock").open("w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(lock, fcntl.LOCK_UN)
 
 
 def _generate_behavior(root, settings, b, objects, parts, workers, progress) -> float:

@@ -1,9 +1,13 @@
-"""Running a generator's jobs, in worker processes or in this one, under a progress bar."""
+"""What the generators share: running their jobs (in worker processes or in this one, under a progress
+bar) and the lock that lets parallel sweep jobs generate a fresh root once."""
 
 from __future__ import annotations
 
+import fcntl
 import multiprocessing
 from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
 from typing import TypeVar
 
 J = TypeVar("J")
@@ -43,3 +47,14 @@ def run_jobs(
             for result in pool.imap_unordered(fn, jobs, chunksize=chunksize):
                 yield result
                 bar.advance(task)
+
+
+@contextmanager
+def generation_lock(root: Path) -> Iterator[None]:
+    """Hold ``root/.synth.lock`` exclusively: of parallel jobs on a fresh root, one generates, others wait."""
+    with (root / ".synth.lock").open("w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
