@@ -110,6 +110,34 @@ def make_trainer(cfg: DictConfig, fold_dir: Path, monitor: str = "val_acc") -> l
     )
 
 
+def finished_metrics(fold_dir: Path, what: str) -> dict | None:
+    """The metrics of a fold (or split) that finished in an earlier run of the same command, else None."""
+    path = fold_dir / "metrics.json"
+    if not path.is_file():
+        return None
+    log.info("%s finished before: reusing %s", what, path)
+    return json.loads(path.read_text())
+
+
+def model_options(cfg: DictConfig) -> dict:
+    """``cfg.model`` as a plain dict without its ``name`` (what a task's model builder takes)."""
+    return {k: v for k, v in OmegaConf.to_container(cfg.model, resolve=True).items() if k != "name"}
+
+
+def fit_and_select(
+    cfg: DictConfig, task: lightning.LightningModule, datamodule, fold_dir: Path, monitor: str = "val_acc"
+) -> tuple[lightning.Trainer, lightning.LightningModule | None]:
+    """Fit ``task`` (resuming from the fold's ``last.ckpt``); returns the trainer and the task at its best
+    checkpoint by ``monitor`` (None on the non-zero ranks of a distributed run)."""
+    trainer = make_trainer(cfg, fold_dir, monitor)
+    last = fold_dir / "checkpoints" / "last.ckpt"
+    trainer.fit(task, datamodule, ckpt_path=str(last) if last.is_file() else None)
+    if not trainer.is_global_zero:
+        return trainer, None
+    best = fold_dir / "checkpoints" / "best.ckpt"
+    return trainer, type(task).load_from_checkpoint(best, map_location="cpu") if best.is_file() else task
+
+
 def _predict(task: ClassificationTask, datamodule: ExplorationDataModule, fractions: list[float]) -> dict:
     """Per test example: object, execution, label, probabilities, and probabilities over interaction time."""
     task.eval()
@@ -154,10 +182,8 @@ def run_fold(
     """Train, select and test one fold on ``modalities``; reuse its metrics when it finished before."""
     fold = next(f for f in data.folds if f.index == fold_index)
     fold_dir = run_dir / f"fold{fold.index}"
-    metrics_path = fold_dir / "metrics.json"
-    if metrics_path.is_file():
-        log.info("fold %d finished before: reusing %s", fold.index, metrics_path)
-        return json.loads(metrics_path.read_text())
+    if (done := finished_metrics(fold_dir, f"fold {fold.index}")) is not None:
+        return done
     fold_dir.mkdir(parents=True, exist_ok=True)
     lightning.seed_everything(cfg.seed + fold.index, workers=True, verbose=False)
     datamodule = ExplorationDataModule(
@@ -169,8 +195,7 @@ def run_fold(
         seed=cfg.seed + fold.index,
         modalities=modalities,
     )
-    model_cfg = {k: v for k, v in OmegaConf.to_container(cfg.model, resolve=True).items() if k != "name"}
-    model_cfg["modalities"] = modalities
+    model_cfg = model_options(cfg) | {"modalities": modalities}
     task = ClassificationTask(
         datamodule.spec,
         model_cfg,
@@ -178,13 +203,9 @@ def run_fold(
         weight_decay=cfg.optim.weight_decay,
         label_smoothing=cfg.optim.label_smoothing,
     )
-    trainer = make_trainer(cfg, fold_dir)
-    last = fold_dir / "checkpoints" / "last.ckpt"
-    trainer.fit(task, datamodule, ckpt_path=str(last) if last.is_file() else None)
-    if not trainer.is_global_zero:
+    trainer, task = fit_and_select(cfg, task, datamodule, fold_dir)
+    if task is None:
         return {}
-    best = fold_dir / "checkpoints" / "best.ckpt"
-    task = ClassificationTask.load_from_checkpoint(best, map_location="cpu") if best.is_file() else task
     fractions = [float(f) for f in np.linspace(0.1, 1.0, cfg.eval.time_steps)]
     predictions = _predict(task, datamodule, fractions)
     save_torch(fold_dir / "predictions.pt", predictions)
@@ -195,7 +216,7 @@ def run_fold(
         **fold_metrics(predictions),
     }
     _log_test_metrics(trainer, metrics, predictions["classes"])
-    write_json(metrics_path, metrics)
+    write_json(fold_dir / "metrics.json", metrics)
     log.info(
         "fold %d: test accuracy %.3f, macro F1 %.3f", fold.index, metrics["accuracy"], metrics["macro_f1"]
     )

@@ -10,7 +10,6 @@ is reused when the same command runs again on the same output folder.
 
 from __future__ import annotations
 
-import json
 import logging
 from collections import defaultdict
 from pathlib import Path
@@ -18,13 +17,13 @@ from pathlib import Path
 import lightning
 import numpy as np
 import torch
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 from rich.console import Console
 
 from mmnet.data.bottle_datamodule import BottleDataModule, target_classes, target_label
 from mmnet.data.bottle_prepare import PreparedBottles, prepare_bottles
 from mmnet.data.bottle_protocol import split_per_class
-from mmnet.run import make_trainer, save_torch, write_json
+from mmnet.run import finished_metrics, fit_and_select, model_options, save_torch, write_json
 from mmnet.tasks.contents import ContentsTask
 
 log = logging.getLogger(__name__)
@@ -79,10 +78,8 @@ def split_metrics(predictions: dict) -> dict:
 
 def run_split(cfg: DictConfig, data: PreparedBottles, index: int, run_dir: Path) -> dict:
     split_dir = run_dir / f"split{index}"
-    metrics_path = split_dir / "metrics.json"
-    if metrics_path.is_file():
-        log.info("split %d finished before: reusing %s", index, metrics_path)
-        return json.loads(metrics_path.read_text())
+    if (done := finished_metrics(split_dir, f"split {index}")) is not None:
+        return done
     split_dir.mkdir(parents=True, exist_ok=True)
     seed = cfg.cv.seed + index
     lightning.seed_everything(seed, workers=True, verbose=False)
@@ -97,20 +94,15 @@ def run_split(cfg: DictConfig, data: PreparedBottles, index: int, run_dir: Path)
         cfg.data.num_workers,
         seed,
     )
-    model_cfg = {k: v for k, v in OmegaConf.to_container(cfg.model, resolve=True).items() if k != "name"}
-    task = ContentsTask(datamodule.spec, model_cfg, cfg.optim.lr, cfg.optim.weight_decay)
-    trainer = make_trainer(cfg, split_dir, monitor="val_acc")
-    last = split_dir / "checkpoints" / "last.ckpt"
-    trainer.fit(task, datamodule, ckpt_path=str(last) if last.is_file() else None)
-    if not trainer.is_global_zero:
+    task = ContentsTask(datamodule.spec, model_options(cfg), cfg.optim.lr, cfg.optim.weight_decay)
+    _, task = fit_and_select(cfg, task, datamodule, split_dir, monitor="val_acc")
+    if task is None:
         return {}
-    best = split_dir / "checkpoints" / "best.ckpt"
-    task = ContentsTask.load_from_checkpoint(best, map_location="cpu") if best.is_file() else task
     predictions = _predict(task.cpu(), datamodule)
     save_torch(split_dir / "predictions.pt", predictions)
     metrics = {"split": index, "train_clips": len(rows["train"]), "test_clips": len(rows["test"])}
     metrics |= split_metrics(predictions)
-    write_json(metrics_path, metrics)
+    write_json(split_dir / "metrics.json", metrics)
     log.info("split %d: test accuracy %.3f over %d examples", index, metrics["accuracy"], metrics["examples"])
     return metrics
 

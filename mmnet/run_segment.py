@@ -17,7 +17,6 @@ resumes from its ``last.ckpt``.
 
 from __future__ import annotations
 
-import json
 import logging
 from pathlib import Path
 
@@ -30,7 +29,7 @@ from mmnet.data.cereal_prepare import PreparedCereal, prepare_cereal, summary
 from mmnet.data.cereal_views import ViewSpec
 from mmnet.data.layouts.cereal import CLASSES, GARBAGE
 from mmnet.metrics import SegmentationScores, confusion
-from mmnet.run import save_torch, write_json
+from mmnet.run import finished_metrics, save_torch, write_json
 
 log = logging.getLogger(__name__)
 
@@ -96,10 +95,8 @@ def run_fold(cfg: DictConfig, data: PreparedCereal, fold_index: int, run_dir: Pa
     """Train, select and test one fold; reuse its metrics when it finished before."""
     fold = next(f for f in data.folds if f.index == fold_index)
     fold_dir = run_dir / f"fold{fold.index}"
-    metrics_path = fold_dir / "metrics.json"
-    if metrics_path.is_file():
-        log.info("fold %d finished before: reusing %s", fold.index, metrics_path)
-        return json.loads(metrics_path.read_text())
+    if (done := finished_metrics(fold_dir, f"fold {fold.index}")) is not None:
+        return done
     fold_dir.mkdir(parents=True, exist_ok=True)
     train = [data.recordings[i] for i in fold.train]
     val = [data.recordings[i] for i in fold.val]
@@ -125,7 +122,7 @@ def run_fold(cfg: DictConfig, data: PreparedCereal, fold_index: int, run_dir: Pa
         **evaluate_predictions(predictions),
         "val": {k: v for k, v in evaluate_predictions(val_predictions).items() if "confusion" not in k},
     }
-    write_json(metrics_path, metrics)
+    write_json(fold_dir / "metrics.json", metrics)
     log.info(
         "fold %d: frame accuracy %.3f, edit %.1f, F1@25 %.1f, isolated accuracy %s",
         fold.index,

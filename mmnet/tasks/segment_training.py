@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import lightning
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
 from mmnet.data.cereal_datamodule import CerealDataModule, unpool_labels
 from mmnet.data.cereal_prepare import PreparedCereal
@@ -38,7 +38,7 @@ def fit_and_predict(
 ) -> tuple[dict, dict]:
     """Train on the fold's training recordings, keep the best checkpoint by validation frame accuracy,
     decode validation and test; a rerun resumes from ``last.ckpt``. Returns ``({}, {})`` off rank 0."""
-    from mmnet.run import make_trainer
+    from mmnet.run import fit_and_select, model_options
 
     lightning.seed_everything(cfg.seed + fold.index, workers=True, verbose=False)
     datamodule = CerealDataModule(
@@ -51,14 +51,8 @@ def fit_and_predict(
         pin_memory=cfg.data.pin_memory,
         seed=cfg.seed + fold.index,
     )
-    model_cfg = {k: v for k, v in OmegaConf.to_container(cfg.model, resolve=True).items() if k != "name"}
-    task = SegmentationTask(datamodule.spec, model_cfg, lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay)
-    trainer = make_trainer(cfg, fold_dir, monitor="val_frame_acc")
-    last = fold_dir / "checkpoints" / "last.ckpt"
-    trainer.fit(task, datamodule, ckpt_path=str(last) if last.is_file() else None)
-    if not trainer.is_global_zero:
+    task = SegmentationTask(datamodule.spec, model_options(cfg), cfg.optim.lr, cfg.optim.weight_decay)
+    _, task = fit_and_select(cfg, task, datamodule, fold_dir, monitor="val_frame_acc")
+    if task is None:
         return {}, {}
-    best = fold_dir / "checkpoints" / "best.ckpt"
-    if best.is_file():
-        task = SegmentationTask.load_from_checkpoint(best, map_location="cpu")
     return decode_recordings(task, datamodule, "val"), decode_recordings(task, datamodule, "test")
