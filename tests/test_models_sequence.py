@@ -4,8 +4,15 @@ from __future__ import annotations
 
 import pytest
 import torch
+from torch.nn.utils.rnn import pack_padded_sequence, pad_packed_sequence
 
-from mmnet.models.sequence import BiGRUEncoder, TemporalConvEncoder, check_lengths, frame_mask
+from mmnet.models.sequence import (
+    BiGRUEncoder,
+    TemporalConvEncoder,
+    check_lengths,
+    frame_mask,
+    reverse_valid,
+)
 
 LENGTHS = [7, 4, 1]
 
@@ -57,13 +64,30 @@ def test_padding_invariance(encoder):
         torch.testing.assert_close(encoder.sequence(x[:1]), encoder.sequence(x[:1], torch.tensor([7])))
 
 
-def test_bigru_equals_torch_gru_on_the_unpadded_sequence():
+@pytest.mark.parametrize("bidirectional", [True, False])
+def test_bigru_matches_a_packed_torch_gru(bidirectional):
+    """The peer: torch's stacked GRU over packed sequences, with the encoder's weights."""
     torch.manual_seed(0)
-    encoder = BiGRUEncoder(5, hidden=6, layers=2, dropout=0.0).double().eval()
+    encoder = BiGRUEncoder(5, hidden=6, layers=2, dropout=0.0, bidirectional=bidirectional).double().eval()
+    peer = torch.nn.GRU(5, 6, 2, batch_first=True, bidirectional=bidirectional).double().eval()
+    for layer, forward in enumerate(encoder.forward_layers):
+        for name, weight in forward.named_parameters():
+            getattr(peer, f"{name[:-3]}_l{layer}").data.copy_(weight)
+    for layer, backward in enumerate(encoder.backward_layers):
+        for name, weight in backward.named_parameters():
+            getattr(peer, f"{name[:-3]}_l{layer}_reverse").data.copy_(weight)
     x, lengths = _padded()
+    packed = pack_padded_sequence(x, lengths, batch_first=True, enforce_sorted=False)
     with torch.no_grad():
-        reference, _ = encoder.gru(x[1:2, :4])
-        torch.testing.assert_close(encoder.sequence(x, lengths)[1, :4], reference[0], rtol=0, atol=1e-10)
+        reference, _ = pad_packed_sequence(peer(packed)[0], batch_first=True, total_length=x.shape[1])
+        torch.testing.assert_close(encoder.sequence(x, lengths), reference, rtol=0, atol=1e-10)
+
+
+def test_reverse_valid_reverses_each_sequence_in_place():
+    x = torch.arange(8.0).reshape(2, 4, 1)
+    out = reverse_valid(x, torch.tensor([4, 2]))
+    assert out[:, :, 0].tolist() == [[3.0, 2.0, 1.0, 0.0], [5.0, 4.0, 6.0, 7.0]]
+    assert torch.equal(reverse_valid(out, torch.tensor([4, 2])), x)
 
 
 def test_tcn_is_centred_with_the_documented_receptive_field():
