@@ -203,6 +203,8 @@ class HMMConfig:
     model's last state for the first state of the next label model. ``pair_specific``: each sub-action
     model sees only its object pair's pose features (the paper's training). ``grammar``: constrain the
     composite to sub-action orders the task allows (an open before its pour before its close).
+    ``state_priors`` (neural HMM head): emissions are the network's state posteriors divided by their
+    running mean (scaled likelihoods); ``None``: on for transcript supervision, off for frame labels.
     """
 
     states: int = 3
@@ -215,6 +217,7 @@ class HMMConfig:
     exit_prob: float = 0.05
     pair_specific: bool = True
     grammar: bool = False
+    state_priors: bool | None = None
 
 
 @dataclass

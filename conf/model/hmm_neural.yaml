@@ -21,3 +21,4 @@ hmm:
   states: 3
   exit_prob: 0.05
   grammar: false
+  state_priors: null   # null: scaled likelihoods for transcript supervision, posteriors for frames

@@ -84,7 +84,14 @@ class SegmentationTask(lightning.LightningModule):
             )
         n = len(self.classes)
         if cfg["head"] == "hmm":
-            self.head = HMMHead(width, n, cfg["hmm"]["states"], exit_prob=cfg["hmm"]["exit_prob"])
+            priors = cfg["hmm"].get("state_priors")
+            self.head = HMMHead(
+                width,
+                n,
+                cfg["hmm"]["states"],
+                exit_prob=cfg["hmm"]["exit_prob"],
+                state_priors=cfg["supervision"] == "transcript" if priors is None else priors,
+            )
             if cfg["hmm"]["grammar"]:
                 net = cereal_grammar(tuple(self.classes))
                 self.composite = self.head.compose(Network.from_edges(net.labels, net.edges, net.starts))

@@ -7,9 +7,11 @@ composite). State ``l * S + j`` is state ``j`` of label ``l`` (label-major, the 
 :class:`~mmnet.models.hmm.topology.Composite`).
 
 Emissions are the network's state posteriors, ``log_emission = log_softmax(linear(features))`` over the
-``L * S`` states, not scaled likelihoods (posterior / state prior): the priors would have to be estimated
-from alignments and refreshed as the network trains, and with normalised posteriors the sum over paths is
-at most 1, so the loss is a bounded ``-log p >= 0`` that training cannot inflate by scaling scores.
+``L * S`` states. With frame labels they are used as they are: the sum over paths is then at most 1, so
+the loss is a bounded ``-log p >= 0`` that training cannot inflate by scaling scores. With transcripts
+(``state_priors``) they are scaled likelihoods, posterior / state prior, the prior a running mean of the
+network's own posteriors (no gradient through it): without it the transcript likelihood is highest for
+a degenerate alignment (every label crossed in a few frames, one state for the rest of the sequence).
 
 Transitions are fixed (``self_prob``, ``exit_prob``), not learnt: the composite builders of
 :mod:`mmnet.models.hmm.topology` are not differentiable (their log of structural zeros gives NaN
@@ -22,9 +24,9 @@ over the batch, ``sum_b -log p_b / sum_b lengths_b`` (nats per frame):
 - frame labels: the free loop with every state whose label is not its frame's label masked out (emission
   ``-inf``), i.e. the likelihood of the paths that agree with the labelling;
 - transcripts: per sequence, the chain of its transcript's label models in order (start in the first
-  label's first state, end in the last label's last state). The batch's chains are the disjoint
-  components of one composite network, each sequence's emissions ``-inf`` outside its own chain, so one
-  forward pass serves the whole batch (``sum_b S * len(transcript_b)`` states).
+  label's first state, end in the last label's last state), by :func:`~mmnet.models.hmm.chain.chain_forward`,
+  a recursion in log space at every step: the general forward's per-frame shift loses the transcript's
+  path when a confident network puts a dead-end alignment far above it.
 
 A left-to-right model is crossed in at least ``S`` frames, so every label run but a sequence's last must
 last ``S`` frames or more (frame labels), and a sequence at least ``S`` frames per transcript label.
@@ -39,11 +41,17 @@ import torch
 from torch import nn
 
 from mmnet.models.heads.ctc import check_transcripts
+from mmnet.models.hmm.chain import chain_forward
 from mmnet.models.hmm.inference import forward, viterbi
 from mmnet.models.hmm.topology import Composite, Network, compose, frames_to_labels, free_loop, left_to_right
 from mmnet.models.sequence import check_lengths, frame_mask
 
 __all__ = ["HMMHead"]
+
+PRIOR_MOMENTUM = 0.9
+"""Weight of the running state prior against each training batch's mean posterior (``state_priors``)."""
+MIN_PRIOR = 1e-6
+"""Floor of a batch's mean state posterior, so that an unused state's scaled likelihood stays finite."""
 
 
 class HMMHead(nn.Module):
@@ -56,6 +64,11 @@ class HMMHead(nn.Module):
         self_prob: self-transition probability of the first ``S - 1`` states (the paper: 0.5).
         exit_prob: probability of leaving a label's last state, per frame; in the free loop spread
             uniformly over the ``L`` labels' first states.
+        state_priors: emissions are scaled likelihoods, the state posteriors divided by their running
+            mean over training frames (:attr:`log_state_prior`, momentum :data:`PRIOR_MOMENTUM`), instead
+            of the posteriors. Transcript supervision needs it: with posteriors, the chain likelihood is
+            highest when the network crosses every label in a few frames and stays in one state for the
+            rest, which the division by that state's prior (near 1) takes away.
     """
 
     def __init__(
@@ -65,6 +78,7 @@ class HMMHead(nn.Module):
         states_per_label: int = 3,
         self_prob: float = 0.5,
         exit_prob: float = 0.05,
+        state_priors: bool = False,
     ) -> None:
         super().__init__()
         for name, value in (("n_labels", n_labels), ("states_per_label", states_per_label)):
@@ -76,6 +90,9 @@ class HMMHead(nn.Module):
         self.label_trans = left_to_right(states_per_label, self_prob, dtype=torch.float64)[1]
         self.free_loop = free_loop(n_labels, exit_prob=self.exit_prob, trans=[self.label_trans] * n_labels)
         self.linear = nn.Linear(in_features, n_labels * states_per_label)
+        self.state_priors = bool(state_priors)
+        states = n_labels * states_per_label
+        self.register_buffer("log_state_prior", torch.full((states,), -math.log(states)))
 
     def log_emission(self, features: torch.Tensor) -> torch.Tensor:
         """Args: features: ``[B, T, D]``. Returns: ``[B, T, L * S]`` state log posteriors (label-major)."""
@@ -84,6 +101,21 @@ class HMMHead(nn.Module):
                 f"features must be a [B, T, D] tensor, got {getattr(features, 'shape', features)}"
             )
         return self.linear(features).log_softmax(dim=-1)
+
+    def emission_scores(self, features: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
+        """``[B, T, L * S]`` HMM emissions: state log posteriors, minus :attr:`log_state_prior` with
+        ``state_priors``. In training mode with ``state_priors``, first moves the prior towards the
+        batch's mean posterior over valid frames (no gradient through the prior)."""
+        log_post = self.log_emission(features)
+        if not self.state_priors:
+            return log_post
+        if self.training:
+            with torch.no_grad():
+                valid = frame_mask(lengths, features.shape[1])
+                batch_prior = log_post[valid].exp().mean(dim=0).clamp(min=MIN_PRIOR)
+                prior = PRIOR_MOMENTUM * self.log_state_prior.exp() + (1 - PRIOR_MOMENTUM) * batch_prior
+                self.log_state_prior.copy_(prior.log())
+        return log_post - self.log_state_prior.to(log_post.dtype)
 
     def compose(self, network: Network) -> Composite:
         """A composite of this head's label models over ``network`` (a grammar, say), in float64 on CPU.
@@ -120,25 +152,16 @@ class HMMHead(nn.Module):
         """
         if (frame_labels is None) == (transcripts is None):
             raise ValueError("give exactly one of frame_labels and transcripts")
-        log_post = self.log_emission(features)
         batch, steps = features.shape[:2]
         lengths = check_lengths(lengths, batch, steps).to(features.device)
+        log_post = self.emission_scores(features, lengths)
         if frame_labels is not None:
             labels = self._check_frame_labels(frame_labels, lengths, steps)
             composite, log_emission = self._emission(self.free_loop, log_post, lengths)
             log_emission = log_emission.masked_fill(composite.state_label != labels[..., None], float("-inf"))
-            log_start = composite.log_start
+            log_likelihood = forward(composite.log_start, composite.log_trans, log_emission, lengths)[1]
         else:
-            network, node_chain = self._chains(transcripts, lengths)
-            composite, log_emission = self._emission(self.compose(network), log_post, lengths)
-            own = (
-                node_chain.to(features.device)[composite.state_node]
-                == torch.arange(batch, device=features.device)[:, None]
-            )
-            log_emission = log_emission.masked_fill(~own[:, None, :], float("-inf"))
-            # the composite starts each of the B chains with probability 1 / B; its own sequence, with 1
-            log_start = composite.log_start + math.log(batch)
-        log_likelihood = forward(log_start, composite.log_trans, log_emission, lengths)[1]
+            log_likelihood = self._transcript_log_likelihood(log_post, lengths, transcripts)
         return -log_likelihood.sum() / lengths.sum()
 
     @torch.no_grad()
@@ -161,9 +184,8 @@ class HMMHead(nn.Module):
             raise ValueError(
                 f"composite must be built over this head's label models ({self.states_per_label} states each)"
             )
-        log_post = self.log_emission(features)
         lengths = check_lengths(lengths, features.shape[0], features.shape[1]).to(features.device)
-        composite, log_emission = self._emission(composite, log_post, lengths)
+        composite, log_emission = self._emission(composite, self.emission_scores(features, lengths), lengths)
         paths, _ = viterbi(composite.log_start, composite.log_trans, log_emission, lengths)
         return frames_to_labels(paths, composite.state_label)
 
@@ -190,8 +212,16 @@ class HMMHead(nn.Module):
                 )
         return labels
 
-    def _chains(self, transcripts: Sequence, lengths: torch.Tensor) -> tuple[Network, torch.Tensor]:
-        """The batch's transcripts as one network of disjoint chains, and the sequence of each node."""
+    def _transcript_log_likelihood(
+        self, log_post: torch.Tensor, lengths: torch.Tensor, transcripts: Sequence
+    ) -> torch.Tensor:
+        """``[B]`` log-likelihood of each sequence under the chain of its transcript's label models.
+
+        Chain state ``k * S + j`` is state ``j`` of the ``k``-th transcript label; within a label the
+        transitions are :attr:`label_trans`'s, a label's last state stays with ``1 - exit_prob`` and moves to
+        the next label's first state with ``exit_prob``, and the chain's last state is absorbing (the
+        free loop's probabilities, as if the transcript were the only way through it).
+        """
         transcripts = check_transcripts(transcripts, lengths.shape[0], self.n_labels)
         sizes = torch.tensor([len(t) for t in transcripts])
         if bool((sizes == 0).any()):
@@ -201,8 +231,24 @@ class HMMHead(nn.Module):
                 f"transcripts need {self.states_per_label} frames per label: {sizes.tolist()} labels for "
                 f"{lengths.tolist()} frames"
             )
-        first = (sizes.cumsum(0) - sizes).tolist()
-        last = (sizes.cumsum(0) - 1).tolist()
-        edges = [(k, k + 1) for lo, hi in zip(first, last, strict=True) for k in range(lo, hi)]
-        network = Network.from_edges([label for t in transcripts for label in t], edges, first, last)
-        return network, torch.repeat_interleave(torch.arange(len(transcripts)), sizes)
+        S, device, dtype = self.states_per_label, log_post.device, log_post.dtype
+        trans = self.label_trans
+        within = torch.arange(S)
+        stay = torch.cat([trans[within[:-1], within[:-1]], trans.new_tensor([1.0 - self.exit_prob])])
+        advance = torch.cat([trans.new_tensor([self.exit_prob]), trans[within[:-1], within[1:]]])
+        width = int(sizes.max()) * S
+        columns = torch.zeros(len(transcripts), width, dtype=torch.long)
+        for b, labels in enumerate(transcripts):
+            columns[b, : len(labels) * S] = (torch.tensor(labels)[:, None] * S + within).flatten()
+        log_stay = stay.log().repeat(int(sizes.max()))[None].repeat(len(transcripts), 1)
+        log_stay[torch.arange(len(transcripts)), sizes * S - 1] = 0.0  # the chain's last state absorbs
+        log_advance = advance.log().repeat(int(sizes.max()))[None].expand(len(transcripts), -1)
+        columns = columns.to(device)
+        log_emission = log_post.gather(2, columns[:, None, :].expand(-1, log_post.shape[1], -1))
+        return chain_forward(
+            log_stay.to(device=device, dtype=dtype),
+            log_advance.to(device=device, dtype=dtype),
+            log_emission,
+            lengths,
+            (sizes * S).to(device),
+        )
