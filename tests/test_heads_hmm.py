@@ -175,3 +175,19 @@ def test_training_smoke_reaches_high_frame_accuracy(supervision):
         with torch.no_grad():
             accuracy = frame_accuracy(head.decode(encoder.sequence(x, lengths), lengths), frames)
     assert accuracy > 0.9, accuracy
+
+
+def test_state_priors_follow_the_training_posteriors_and_divide_the_emissions():
+    torch.manual_seed(0)
+    head = HMMHead(4, 2, 2, state_priors=True)
+    features, lengths = torch.randn(2, 6, 4), torch.tensor([6, 3])
+    uniform = head.log_state_prior.clone()
+    head.eval()
+    scores = head.emission_scores(features, lengths)
+    assert torch.equal(head.log_state_prior, uniform)  # evaluation leaves the prior alone
+    torch.testing.assert_close(scores, head.log_emission(features) - uniform)
+    head.train()
+    head.emission_scores(features, lengths)
+    valid_mean = torch.cat([head.log_emission(features)[0], head.log_emission(features)[1, :3]]).exp().mean(0)
+    torch.testing.assert_close(head.log_state_prior.exp(), 0.9 * uniform.exp() + 0.1 * valid_mean)
+    assert "log_state_prior" in head.state_dict()  # decoding after loading uses the trained prior

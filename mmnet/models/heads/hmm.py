@@ -148,7 +148,8 @@ class HMMHead(nn.Module):
                 the two must be given.
 
         Returns:
-            Scalar ``sum_b -log p_b / sum_b lengths_b`` in nats per frame.
+            Scalar ``sum_b -log p_b / sum_b lengths_b`` in nats per frame (``>= 0`` with posteriors; with
+            ``state_priors`` the scores are likelihood ratios and the loss may be negative).
         """
         if (frame_labels is None) == (transcripts is None):
             raise ValueError("give exactly one of frame_labels and transcripts")
