@@ -10,9 +10,13 @@ Every function takes the same model and data:
   are padding, never read (they may hold anything, NaN included) and filled with a documented value in
   every ``[B, T, ...]`` result.
 
-``-inf`` entries are allowed anywhere (forbidden start states, transitions, emissions). Results are finite
-wherever a path of nonzero probability exists; a sequence with no such path gets a log-likelihood or
-Viterbi score of ``-inf``, zero posteriors and an arbitrary path, never NaN. All inputs share one floating
+``-inf`` entries are allowed anywhere (forbidden start states, transitions, emissions). A sequence with no
+path of nonzero probability gets a log-likelihood or Viterbi score of ``-inf``, zero posteriors and an
+arbitrary path, never NaN. Forward, backward and posteriors shift each frame by its largest log alpha
+(below), so a state more than ~87 nats (float32; ~708 in float64) below that frame's best counts as
+probability 0: exact for the free loops and Gaussian HMMs here, where the likely paths stay near the top,
+but a path that only wins later (a chain forced to its end, say) can be lost; the transcript chains of
+:mod:`mmnet.models.hmm.chain` are computed in log space throughout for that reason. Viterbi is exact. All inputs share one floating
 dtype and device, and the results follow them (CPU or GPU, float32 or float64).
 
 The recursions run over time in time-major buffers with a handful of batched operations per frame; the
