@@ -16,8 +16,9 @@ arbitrary path, never NaN. Forward, backward and posteriors shift each frame by 
 (below), so a state more than ~87 nats (float32; ~708 in float64) below that frame's best counts as
 probability 0: exact for the free loops and Gaussian HMMs here, where the likely paths stay near the top,
 but a path that only wins later (a chain forced to its end, say) can be lost; the transcript chains of
-:mod:`mmnet.models.hmm.chain` are computed in log space throughout for that reason. Viterbi is exact. All inputs share one floating
-dtype and device, and the results follow them (CPU or GPU, float32 or float64).
+:mod:`mmnet.models.hmm.chain` are computed in log space throughout for that reason. Viterbi is exact.
+All inputs share one floating dtype and device, and the results follow them (CPU or GPU, float32 or
+float64).
 
 The recursions run over time in time-major buffers with a handful of batched operations per frame; the
 ``[B, T, ...]`` results are transposed views of those buffers (not contiguous: use ``reshape`` or
