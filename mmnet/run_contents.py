@@ -90,9 +90,10 @@ def run_split(cfg: DictConfig, data: PreparedBottles, index: int, run_dir: Path)
         cfg.action.name,
         cfg.target,
         cfg.model.kind,
-        cfg.data.batch_size,
-        cfg.data.num_workers,
-        seed,
+        batch_size=cfg.data.batch_size,
+        num_workers=cfg.data.num_workers,
+        pin_memory=cfg.data.pin_memory,
+        seed=seed,
     )
     task = ContentsTask(datamodule.spec, model_options(cfg), cfg.optim.lr, cfg.optim.weight_decay)
     _, task = fit_and_select(cfg, task, datamodule, split_dir, monitor="val_acc")

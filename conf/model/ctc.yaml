@@ -11,7 +11,7 @@ head: ctc
 supervision: transcript
 frame_stride: 4
 encoder:               # MS-TCN-like dilated residual convolutions, receptive field 8.4 s at 30 Hz;
-  name: tcn            # model.encoder.name=bigru for a Bi-GRU (about 10x slower to train on a CPU)
+  name: tcn            # model.encoder.name=bigru for a Bi-GRU (about 14x slower per training step on a CPU)
   hidden: 64
   layers: 6
   kernel: 5

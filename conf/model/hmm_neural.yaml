@@ -12,7 +12,7 @@ head: hmm
 supervision: frames    # or transcript: only the order of the sub-actions is known
 frame_stride: 4        # 120 Hz features averaged to 30 Hz network steps
 encoder:               # MS-TCN-like dilated residual convolutions, receptive field 8.4 s at 30 Hz;
-  name: tcn            # model.encoder.name=bigru for a Bi-GRU (about 10x slower to train on a CPU)
+  name: tcn            # model.encoder.name=bigru for a Bi-GRU (about 14x slower per training step on a CPU)
   hidden: 64
   layers: 6
   kernel: 5

@@ -11,7 +11,7 @@ task:
   name: contents
   label: ${action.name}_${target}
 trainer:
-  max_epochs: 10        # all-actions Bi-GRU: 7-8 min on a 2-core CPU; the best validation epoch is kept
+  max_epochs: 10        # all-actions Bi-GRU: 7.5 min on a 2-core CPU; the best validation epoch is kept
 optim:
   lr: 1e-3
   weight_decay: 1e-4

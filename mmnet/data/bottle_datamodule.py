@@ -106,6 +106,7 @@ class BottleDataModule(lightning.LightningDataModule):
         kind: str,
         batch_size: int = 32,
         num_workers: int = 0,
+        pin_memory: bool = False,
         seed: int = 0,
     ) -> None:
         super().__init__()
@@ -113,6 +114,7 @@ class BottleDataModule(lightning.LightningDataModule):
             raise ValueError(f"model.kind={kind!r}: expected 'bigru' or 'vggish'")
         self.classes = target_classes(target)
         self.batch_size, self.num_workers, self.seed = batch_size, num_workers, seed
+        self.pin_memory = pin_memory
         features = data.mfcc if kind == "bigru" else data.log_mel
         train_frames = np.concatenate([features[i] for i in rows["train"]])
         mean, std = train_frames.mean(0), np.maximum(train_frames.std(0), 1e-6)
@@ -134,6 +136,7 @@ class BottleDataModule(lightning.LightningDataModule):
             shuffle=shuffle,
             collate_fn=collate,
             num_workers=self.num_workers,
+            pin_memory=self.pin_memory,
             generator=torch.Generator().manual_seed(self.seed),
         )
 
