@@ -3,7 +3,8 @@
 import hydra
 from omegaconf import DictConfig
 
-from mmnet.report.job import evaluate  # also registers the evaluate schema
+import mmnet.config  # noqa: F401  (registers the schemas)
+from mmnet.evaluate import evaluate
 
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="evaluate")

@@ -1,6 +1,16 @@
 """Dataclass schemas behind the Hydra config groups, registered in Hydra's ConfigStore.
 
+Grouped by task family: the shared base of the data configs, then ``categorize`` (exploration / CY101
+data, behaviors, the multimodal classifier), ``segment`` ('making cereal' data, the HMMs and neural
+segmenters), ``contents`` (bottle data, actions, the contents classifiers), then the training-wide
+groups (cv, optim, trainer, callbacks, eval, task) and the top level, and last the evaluate job.
+
 The top-level schema types every group, so a misspelt key (``data.roott=...``) fails naming the key.
+``data`` and ``model`` differ by task family, so the top level cannot type them: each YAML of those
+groups names its family's schema first in its defaults list, e.g. ``- /exploration_schema@_here_``.
+The schemas are stored at the root of the ConfigStore (not inside the ``data`` or ``model`` group),
+so ``python train.py --help`` lists only real choices; ``tests/test_config.py`` checks that every
+composed node is typed.
 """
 
 from __future__ import annotations
@@ -11,7 +21,32 @@ from typing import Any
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
-from mmnet.data.features import ExplorationFeatures
+from mmnet.data.cy101.features import ExplorationFeatures
+
+# --- shared ----------------------------------------------------------------------------------------
+
+
+@dataclass
+class BaseDataConfig:
+    """What every dataset config has: its name, on-disk layout and root, how to treat bad input, the
+    synthetic generator that writes it when missing (null for real data), its features and loading.
+
+    Each family's subclass sets its ``layout`` and ``batch_size`` defaults and the types of
+    ``generate`` and ``features``.
+    """
+
+    name: str = MISSING
+    layout: str = MISSING
+    root: str = MISSING
+    on_bad: str = "error"
+    generate: Any = None
+    features: Any = MISSING
+    batch_size: int = MISSING
+    num_workers: int = 0
+    pin_memory: bool = False
+
+
+# --- categorize: exploration data (CY101), behaviors, the multimodal classifier ----------------------
 
 
 @dataclass
@@ -25,18 +60,13 @@ class SynthConfig:
 
 
 @dataclass
-class DataConfig:
+class DataConfig(BaseDataConfig):
     """An exploration dataset (CY101 layout): where it lives, how to treat bad input, its features."""
 
-    name: str = MISSING
     layout: str = "cy101"
-    root: str = MISSING
-    on_bad: str = "error"
     generate: SynthConfig | None = None
     features: ExplorationFeatures = field(default_factory=ExplorationFeatures)
     batch_size: int = 5
-    num_workers: int = 0
-    pin_memory: bool = False
 
 
 @dataclass
@@ -45,122 +75,6 @@ class BehaviorConfig:
 
     name: str = MISSING
     folder: str = MISSING
-
-
-@dataclass
-class CerealSynthConfig:
-    """Settings of the synthetic 'making cereal' generator (`mmnet.data.synth.cereal`)."""
-
-    seed: int = 0
-    subjects: int = 8
-    recordings_per_subject: int = 6
-
-
-@dataclass
-class CerealFeaturesConfig:
-    """The paper's features of a cereal recording, at the audio feature rate (120 Hz).
-
-    ``audio_coefficients`` is n of the paper's a[1..n]: the first n of the 39 HTK MFCC dimensions, in
-    HTK's ``MFCC_0_D_A`` order (c1..c12, c0, then their deltas and delta-deltas), so a[1..5] = c1..c5;
-    the paper found n = 5 best. ``pose`` is one
-    of the paper's pose-pair combinations: d, d+theta, d+d_theta, d+theta+d_theta. ``channel`` is the
-    microphone used (the paper uses one of the four).
-    """
-
-    audio_coefficients: int = 5
-    pose: str = "d"
-    channel: int = 0
-
-
-@dataclass
-class CerealDataConfig:
-    """A 'making cereal' dataset (cereal layout): recordings of subjects, audio + object poses + labels."""
-
-    name: str = MISSING
-    layout: str = "cereal"
-    root: str = MISSING
-    on_bad: str = "error"
-    generate: CerealSynthConfig | None = None
-    features: CerealFeaturesConfig = field(default_factory=CerealFeaturesConfig)
-    batch_size: int = 4
-    num_workers: int = 0
-    pin_memory: bool = False
-
-
-@dataclass
-class BottleSynthConfig:
-    """Settings of the synthetic bottle generator (`mmnet.data.synth.bottles`)."""
-
-    seed: int = 0
-    trials: int = 20
-
-
-@dataclass
-class BottleFeaturesConfig:
-    """Clip features: 21 MFCC per 30 ms Hamming window every 15 ms (Bi-GRU) and VGGish log-mel patches.
-
-    ``noise_threshold_db``: the paper's noise threshold, frames quieter than it (dB re full scale)
-    dropped; null keeps every frame.
-    """
-
-    noise_threshold_db: float | None = None
-
-
-@dataclass
-class BottleDataConfig:
-    """A bottle-contents dataset (bottles layout): 6 s clips of content x fill x action x trial."""
-
-    name: str = MISSING
-    layout: str = "bottles"
-    root: str = MISSING
-    on_bad: str = "error"
-    generate: BottleSynthConfig | None = None
-    features: BottleFeaturesConfig = field(default_factory=BottleFeaturesConfig)
-    batch_size: int = 32
-    num_workers: int = 0
-    pin_memory: bool = False
-
-
-@dataclass
-class ContentsModelConfig:
-    """A bottle-contents classifier: ``bigru`` (the paper's Bi-GRU over MFCC frames) or ``vggish`` (the
-    VGGish architecture trained from scratch on log-mel patches; ``width`` scales its channels: 1.0 is the
-    published network)."""
-
-    name: str = "bigru"
-    kind: str = "bigru"
-    hidden: int = 128
-    layers: int = 2
-    dropout: float = 0.1
-    width: float = 1.0
-
-
-@dataclass
-class ActionConfig:
-    """The manipulation action(s) a contents model hears: yaw, roll, pitch, shake, or all (one random
-    segment of each of the four, concatenated)."""
-
-    name: str = MISSING
-
-
-@dataclass
-class CVConfig:
-    """Cross-validation.
-
-    ``kind``: ``object`` (CY101 object-based k-fold), ``group`` (subject-based k-fold), ``random`` (the
-    cereal paper's protocol: ``repeats`` random splits of the recordings, ``test_fraction`` of them tested,
-    ``val_fraction`` of the rest validating, drawn with ``seed``) or ``per_class`` (the bottle paper's
-    5:1 train/test split per class by trial, ``repeats`` splits drawn with seeds ``seed + i``, a 4:1 split
-    of the training trials validating). ``folds`` null runs them all.
-    """
-
-    kind: str = "object"
-    k: int = 5
-    folds: list[int] | None = None
-    repeats: int = 10
-    test_fraction: float = 0.25
-    val_fraction: float = 0.2
-    seed: int = 0
 
 
 @dataclass
@@ -192,6 +106,44 @@ class ModelConfig:
     audio: CNNModelConfig = field(default_factory=CNNModelConfig)
     haptic: CNNModelConfig = field(default_factory=CNNModelConfig)
     fusion: Any = field(default_factory=lambda: {"name": "learned"})
+
+
+# --- segment: 'making cereal' data, the classical HMMs and the neural segmenters --------------------
+
+
+@dataclass
+class CerealSynthConfig:
+    """Settings of the synthetic 'making cereal' generator (`mmnet.data.cereal.synth.generate`)."""
+
+    seed: int = 0
+    subjects: int = 8
+    recordings_per_subject: int = 6
+
+
+@dataclass
+class CerealFeaturesConfig:
+    """The paper's features of a cereal recording, at the audio feature rate (120 Hz).
+
+    ``audio_coefficients`` is n of the paper's a[1..n]: the first n of the 39 HTK MFCC dimensions, in
+    HTK's ``MFCC_0_D_A`` order (c1..c12, c0, then their deltas and delta-deltas), so a[1..5] = c1..c5;
+    the paper found n = 5 best. ``pose`` is one
+    of the paper's pose-pair combinations: d, d+theta, d+d_theta, d+theta+d_theta. ``channel`` is the
+    microphone used (the paper uses one of the four).
+    """
+
+    audio_coefficients: int = 5
+    pose: str = "d"
+    channel: int = 0
+
+
+@dataclass
+class CerealDataConfig(BaseDataConfig):
+    """A 'making cereal' dataset (cereal layout): recordings of subjects, audio + object poses + labels."""
+
+    layout: str = "cereal"
+    generate: CerealSynthConfig | None = None
+    features: CerealFeaturesConfig = field(default_factory=CerealFeaturesConfig)
+    batch_size: int = 4
 
 
 @dataclass
@@ -256,6 +208,83 @@ class SegmentModelConfig:
     frame_stride: int = 4
 
 
+# --- contents: bottle data, actions, the contents classifiers --------------------------------------
+
+
+@dataclass
+class BottleSynthConfig:
+    """Settings of the synthetic bottle generator (`mmnet.data.bottles.synth.generate`)."""
+
+    seed: int = 0
+    trials: int = 20
+
+
+@dataclass
+class BottleFeaturesConfig:
+    """Clip features: 21 MFCC per 30 ms Hamming window every 15 ms (Bi-GRU) and VGGish log-mel patches.
+
+    ``noise_threshold_db``: the paper's noise threshold, frames quieter than it (dB re full scale)
+    dropped; null keeps every frame.
+    """
+
+    noise_threshold_db: float | None = None
+
+
+@dataclass
+class BottleDataConfig(BaseDataConfig):
+    """A bottle-contents dataset (bottles layout): 6 s clips of content x fill x action x trial."""
+
+    layout: str = "bottles"
+    generate: BottleSynthConfig | None = None
+    features: BottleFeaturesConfig = field(default_factory=BottleFeaturesConfig)
+    batch_size: int = 32
+
+
+@dataclass
+class ActionConfig:
+    """The manipulation action(s) a contents model hears: yaw, roll, pitch, shake, or all (one random
+    segment of each of the four, concatenated)."""
+
+    name: str = MISSING
+
+
+@dataclass
+class ContentsModelConfig:
+    """A bottle-contents classifier: ``bigru`` (the paper's Bi-GRU over MFCC frames) or ``vggish`` (the
+    VGGish architecture trained from scratch on log-mel patches; ``width`` scales its channels: 1.0 is the
+    published network)."""
+
+    name: str = "bigru"
+    kind: str = "bigru"
+    hidden: int = 128
+    layers: int = 2
+    dropout: float = 0.1
+    width: float = 1.0
+
+
+# --- training-wide: cross-validation, optimiser, trainer, callbacks, eval, task, the top level -------
+
+
+@dataclass
+class CVConfig:
+    """Cross-validation.
+
+    ``kind``: ``object`` (CY101 object-based k-fold), ``group`` (subject-based k-fold), ``random`` (the
+    cereal paper's protocol: ``repeats`` random splits of the recordings, ``test_fraction`` of them tested,
+    ``val_fraction`` of the rest validating, drawn with ``seed``) or ``per_class`` (the bottle paper's
+    5:1 train/test split per class by trial, ``repeats`` splits drawn with seeds ``seed + i``, a 4:1 split
+    of the training trials validating). ``folds`` null runs them all.
+    """
+
+    kind: str = "object"
+    k: int = 5
+    folds: list[int] | None = None
+    repeats: int = 10
+    test_fraction: float = 0.25
+    val_fraction: float = 0.2
+    seed: int = 0
+
+
 @dataclass
 class OptimConfig:
     """Adam; weight decay is the L2 penalty and acts in every update."""
@@ -300,10 +329,11 @@ class EvalConfig:
 
 @dataclass
 class TaskConfig:
-    """The task family: ``categorize`` (exploration data) or ``segment`` (cereal recordings).
+    """The task family: ``categorize`` (exploration data), ``segment`` (cereal recordings) or
+    ``contents`` (bottle clips).
 
     ``label`` names a run within its model's folder (``outputs/<task>/<data>/<model>/<label>/``): the
-    behavior for categorization, the feature setting for segmentation.
+    behavior for categorization, the feature setting for segmentation, action and target for contents.
     """
 
     name: str = "categorize"
@@ -313,10 +343,11 @@ class TaskConfig:
 @dataclass
 class TrainConfig:
     """The top level. ``data`` and ``model`` differ by task family: each of their YAML files names its
-    schema in its defaults list (``exploration_schema``, ``cereal_schema``, ``bottles_schema``,
-    ``classifier_schema``, ``segmenter_schema``, ``contents_schema``), so their keys are checked too.
-    ``behavior`` applies to exploration data only; ``action`` and ``target`` (``content`` or
-    ``content_fill``) to bottle data.
+    schema in its defaults list (``/exploration_schema@_here_``, ``/cereal_schema@_here_``,
+    ``/bottles_schema@_here_``, ``/classifier_schema@_here_``, ``/segmenter_schema@_here_``,
+    ``/contents_schema@_here_``), so their keys are checked too (`tests/test_config.py` fails on a YAML
+    that forgets it). ``behavior`` applies to exploration data only; ``action`` and ``target``
+    (``content`` or ``content_fill``) to bottle data.
     """
 
     task: TaskConfig = field(default_factory=TaskConfig)
@@ -337,16 +368,39 @@ class TrainConfig:
     progress: bool = True
 
 
+# --- evaluate: the report job (evaluate.py) --------------------------------------------------------
+
+
+@dataclass
+class EvaluateConfig:
+    """``conf/evaluate.yaml``: the run or sweep to report on, and whether to run the modality ablation."""
+
+    run_dir: str = MISSING
+    ablation: bool = True
+
+
+# --- registration ------------------------------------------------------------------------------------
+
+SCHEMAS: dict[str, type] = {
+    "train_schema": TrainConfig,
+    "evaluate_schema": EvaluateConfig,
+    "exploration_schema": DataConfig,
+    "classifier_schema": ModelConfig,
+    "cereal_schema": CerealDataConfig,
+    "segmenter_schema": SegmentModelConfig,
+    "bottles_schema": BottleDataConfig,
+    "contents_schema": ContentsModelConfig,
+}
+"""ConfigStore name -> schema. All are stored at the ConfigStore's root, in no config group, so that no
+group's ``--help`` choices list them; a YAML in a group includes its schema with an absolute path into
+its own package: ``- /<name>@_here_``."""
+
+
 def register() -> None:
-    """Register the schemas (idempotent); `train.py` and the tests call it before composing."""
+    """Register the schemas (idempotent); `train.py`, `evaluate.py` and the tests call it before composing."""
     store = ConfigStore.instance()
-    store.store(name="train_schema", node=TrainConfig)
-    store.store(group="data", name="exploration_schema", node=DataConfig)
-    store.store(group="data", name="cereal_schema", node=CerealDataConfig)
-    store.store(group="model", name="classifier_schema", node=ModelConfig)
-    store.store(group="model", name="segmenter_schema", node=SegmentModelConfig)
-    store.store(group="data", name="bottles_schema", node=BottleDataConfig)
-    store.store(group="model", name="contents_schema", node=ContentsModelConfig)
+    for name, node in SCHEMAS.items():
+        store.store(name=name, node=node)
 
 
 register()

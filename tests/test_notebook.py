@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from .test_report import write_fake_run
+from tests.report.test_report import write_fake_run
 
 nbformat = pytest.importorskip("nbformat")
 nbclient = pytest.importorskip("nbclient")

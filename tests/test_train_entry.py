@@ -15,8 +15,7 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 
 import mmnet.config  # noqa: F401
 from mmnet.run import train
-
-from .conftest import TINY
+from tests.data.cy101.fixtures import TINY
 
 CONF = str(Path(__file__).resolve().parents[1] / "conf")
 
@@ -137,7 +136,7 @@ def test_misspelt_key_fails_naming_it():
 
 
 def test_every_behavior_config_matches_the_behavior_table():
-    from mmnet.data.behaviors import BEHAVIORS
+    from mmnet.data.cy101.behaviors import BEHAVIORS
 
     for name, b in BEHAVIORS.items():
         cfg = _cfg([f"behavior={name}"])
@@ -154,6 +153,11 @@ def test_help_lists_the_groups():
     ).stdout
     for group in ("behavior:", "data:", "cv:", "task:"):
         assert group in out
+    # the choices of data: and model: are their YAMLs only; the schemas are stored outside the groups
+    choices = dict(line.split(": ", 1) for line in out.splitlines() if line.startswith(("data: ", "model: ")))
+    for group in ("data", "model"):
+        assert choices[group].split(", ") == sorted(p.stem for p in (Path(CONF) / group).glob("*.yaml"))
+        assert "schema" not in choices[group]
 
 
 def test_models_follow_the_modalities_a_behavior_records(tiny_root, tmp_path):

@@ -1,7 +1,7 @@
-# Real bottle-contents clips in mmnet's bottles layout (see mmnet/data/layouts/bottles.py):
+# Real bottle-contents clips in mmnet's bottles layout (see mmnet/data/bottles/layout.py):
 # python train.py task=contents data=bottles data.root=/path/to/bottles
 defaults:
-  - bottles_schema
+  - /bottles_schema@_here_
   - _self_
 name: bottles
 layout: bottles

@@ -1,6 +1,6 @@
 # Synthetic bottle-contents clips, generated under data/ on first use (python -m mmnet.data.synth bottles).
 defaults:
-  - bottles_schema
+  - /bottles_schema@_here_
   - _self_
 name: bottles_synth
 layout: bottles

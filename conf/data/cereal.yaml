@@ -1,7 +1,7 @@
-# Real 'making cereal' recordings in mmnet's cereal layout (see mmnet/data/layouts/cereal.py):
+# Real 'making cereal' recordings in mmnet's cereal layout (see mmnet/data/cereal/layout.py):
 # python train.py task=segment data=cereal data.root=/path/to/cereal
 defaults:
-  - cereal_schema
+  - /cereal_schema@_here_
   - _self_
 name: cereal
 layout: cereal

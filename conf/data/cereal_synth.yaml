@@ -1,7 +1,7 @@
 # Synthetic 'making cereal' recordings, generated under data/ on first use
 # (python -m mmnet.data.synth cereal): 8 subjects, each with their own style.
 defaults:
-  - cereal_schema
+  - /cereal_schema@_here_
   - _self_
 name: cereal_synth
 layout: cereal

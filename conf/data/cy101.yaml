@@ -1,6 +1,6 @@
 # The real CY101 recordings: python train.py data=cy101 data.root=/path/to/CY101
 defaults:
-  - exploration_schema
+  - /exploration_schema@_here_
   - _self_
 name: cy101
 layout: cy101

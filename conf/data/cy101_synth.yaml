@@ -1,6 +1,6 @@
 # Synthetic CY101, generated under data/ on first use (python -m mmnet.data.synth explore).
 defaults:
-  - exploration_schema
+  - /exploration_schema@_here_
   - _self_
 name: cy101_synth
 layout: cy101

@@ -1,6 +1,6 @@
 # The paper's audio CNN alone.
 defaults:
-  - classifier_schema
+  - /classifier_schema@_here_
   - fusion: single
 name: audio
 modalities: [audio]

@@ -1,7 +1,7 @@
 # Not in the paper: a temporal convolutional network over the audio and pose features with a CTC
 # head over the sub-action transcript; best-path decoding, frames segmented by forced alignment of the decoded transcript.
 defaults:
-  - segmenter_schema
+  - /segmenter_schema@_here_
   - _self_
 name: ctc
 kind: neural

@@ -2,7 +2,7 @@
 # The TT-GRU is smaller than the paper's (conf/model/vision/ttgru_paper.yaml) so that the main job
 # trains on a CPU; `model/fusion=late` etc. swap the fusion.
 defaults:
-  - classifier_schema
+  - /classifier_schema@_here_
   - vision: ttgru_cpu
   - fusion: learned
 name: fusion

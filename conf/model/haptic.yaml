@@ -1,6 +1,6 @@
 # The paper's haptic CNN alone.
 defaults:
-  - classifier_schema
+  - /classifier_schema@_here_
   - fusion: single
 name: haptic
 modalities: [haptic]

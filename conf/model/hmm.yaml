@@ -3,7 +3,7 @@
 # continuous segmentation by Viterbi through the free-loop composite. Audio a[1..5] by default;
 # model.modalities=[audio,pose] is the paper's early fusion O_t = [a_t, d_t].
 defaults:
-  - segmenter_schema
+  - /segmenter_schema@_here_
   - _self_
 name: hmm
 kind: hmm

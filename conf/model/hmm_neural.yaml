@@ -2,7 +2,7 @@
 # differentiable HMM head (emissions
 # from the network, loss = negative log forward likelihood), decoded by Viterbi through the free loop.
 defaults:
-  - segmenter_schema
+  - /segmenter_schema@_here_
   - _self_
 name: hmm_neural
 kind: neural

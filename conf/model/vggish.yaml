@@ -2,7 +2,7 @@
 # (64 bands, 16 kHz). No pretrained weights can be loaded here. width 0.25 scales its channels for a CPU;
 # model.width=1.0 is the published network (72 M parameters).
 defaults:
-  - contents_schema
+  - /contents_schema@_here_
   - _self_
 name: vggish
 kind: vggish

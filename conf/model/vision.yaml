@@ -1,6 +1,6 @@
 # TT-GRU on the video frames alone.
 defaults:
-  - classifier_schema
+  - /classifier_schema@_here_
   - vision: ttgru_cpu
   - fusion: single
 name: vision

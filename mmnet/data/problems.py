@@ -42,6 +42,14 @@ class Problem:
         }
 
 
+class InvalidFile(ValueError):
+    """A file that is present but not what the layout promises."""
+
+    def __init__(self, path: Path, expected: str) -> None:
+        self.path, self.expected = path, expected
+        super().__init__(f"{path}: expected {expected}")
+
+
 class DatasetError(ValueError):
     """Invalid input data; the message names every offending path and what was expected."""
 

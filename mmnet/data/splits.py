@@ -28,7 +28,7 @@ all rows of a group fall in the same split.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Hashable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -222,3 +222,56 @@ def _fold(index: int, groups: Sequence[str], test: Sequence[str], val: Sequence[
         val_groups=tuple(sorted(val)),
         test_groups=tuple(sorted(test)),
     )
+
+
+def split_per_class(
+    labels: Sequence[Hashable],
+    groups: Sequence[Hashable] | None = None,
+    ratio: tuple[int, int] = (5, 1),
+    seed: int = 0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Split clips into training and test with ``ratio`` (train : test) in every class, by whole groups.
+
+    Within each class (in order of first appearance) the distinct groups are shuffled with
+    ``np.random.default_rng(seed)`` and the first ``round(n_groups * test / (train + test))`` (half up) of
+    them, at least one and at most ``n_groups - 1``, go to test; every clip follows its group.
+
+    Args:
+        labels: Class of each clip ``[N]`` (e.g. :func:`content_label` of each bottle).
+        groups: Split unit of each clip ``[N]``, one class per group; the protocol passes
+            :attr:`ClipTable.trials`. ``None``: each clip on its own.
+        ratio: ``(train, test)`` positive integers.
+        seed: Seed of the shuffles.
+
+    Returns:
+        ``(train, test)``: sorted int64 clip indices, disjoint, together ``0 .. N - 1``.
+
+    Raises:
+        ValueError: bad ``ratio``; ``groups`` not as long as ``labels`` or a group in several classes; a
+            class with a single group.
+    """
+    if len(ratio) != 2 or any(isinstance(r, bool) or int(r) != r or r < 1 for r in ratio):
+        raise ValueError(f"ratio: expected two positive integers (train, test), got {ratio!r}")
+    labels = list(labels)
+    groups = list(range(len(labels))) if groups is None else list(groups)
+    if len(groups) != len(labels):
+        raise ValueError(f"groups: expected {len(labels)} entries (one per label), got {len(groups)}")
+    group_label: dict[Hashable, Hashable] = {}
+    for group, label in zip(groups, labels, strict=True):
+        if group_label.setdefault(group, label) != label:
+            raise ValueError(
+                f"groups: group {group!r} has clips of classes {group_label[group]!r}, {label!r}"
+            )
+    by_class: dict[Hashable, list[Hashable]] = {}
+    for group, label in group_label.items():
+        by_class.setdefault(label, []).append(group)
+    rng = np.random.default_rng(seed)
+    test_groups: set[Hashable] = set()
+    for label, members in by_class.items():
+        if len(members) < 2:
+            raise ValueError(f"labels: class {label!r} has a single group {members[0]!r}; it cannot be split")
+        n_test = int(np.floor(len(members) * ratio[1] / (ratio[0] + ratio[1]) + 0.5))
+        n_test = min(max(n_test, 1), len(members) - 1)
+        test_groups.update(members[i] for i in rng.permutation(len(members))[:n_test])
+    is_test = np.array([g in test_groups for g in groups], dtype=bool)
+    return np.flatnonzero(~is_test).astype(np.int64), np.flatnonzero(is_test).astype(np.int64)

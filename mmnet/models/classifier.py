@@ -11,6 +11,7 @@ from torch import nn
 from mmnet.models.encoders import AudioCNN, HapticCNN, VisionTTGRU
 from mmnet.models.fusion import FUSIONS, Present
 from mmnet.models.tt import factorize
+from mmnet.spec import Spec
 
 __all__ = ["ENCODERS", "MultimodalClassifier", "build_classifier", "factorize"]
 
@@ -72,50 +73,35 @@ class MultimodalClassifier(nn.Module):
         return self.fusion(self.encode(batch, modalities), present)
 
 
-def _vision_stats(spec: Mapping) -> tuple[list[float], list[float]]:
-    """Per-RGB-channel mean and std (in [0, 1]) from the spec's normaliser.
-
-    Accepts both layouts: ``{"vision": {"mean": [...], "std": [...]}}`` (``Normalizer.as_dict``) and
-    ``{"mean": {"vision": [...]}, "std": {"vision": [...]}}``.
-    """
-    norm = spec.get("normalizer") or {}
-    if isinstance(norm.get("vision"), Mapping):
-        stats = norm["vision"]
-    elif isinstance(norm.get("mean"), Mapping) and isinstance(norm.get("std"), Mapping):
-        stats = {"mean": norm["mean"].get("vision"), "std": norm["std"].get("vision")}
-    else:
-        stats = {}
-    mean, std = stats.get("mean"), stats.get("std")
-    if mean is None or std is None:
-        raise ValueError("spec['normalizer'] has no vision mean and std (per RGB channel, in [0, 1])")
-    return torch.as_tensor(mean).flatten().tolist(), torch.as_tensor(std).flatten().tolist()
-
-
-def _shape(spec: Mapping, modality: str, ndim: int, layout: str) -> list[int]:
-    shape = list(spec["modalities"][modality].get("shape") or [])
+def _shape(spec: Spec, modality: str, ndim: int, layout: str) -> list[int]:
+    shape = list(spec.modalities[modality].shape)
     if len(shape) != ndim:
-        raise ValueError(f"spec['modalities'][{modality!r}]['shape'] must be {layout}, got {shape}")
+        raise ValueError(f"spec.modalities[{modality!r}].shape must be {layout}, got {shape}")
     return shape
 
 
-def _vision(spec: Mapping, options: dict) -> nn.Module:
+def _vision(spec: Spec, options: dict) -> nn.Module:
     _, channels, height, width = _shape(spec, "vision", 4, "[T, 3, H, W]")
-    dtype = spec["modalities"]["vision"].get("dtype", "uint8")
+    dtype = spec.modalities["vision"].dtype
     if dtype != "uint8":
-        raise ValueError(f"spec['modalities']['vision']['dtype'] must be 'uint8', got {dtype!r}")
-    mean, std = _vision_stats(spec)
+        raise ValueError(f"spec.modalities['vision'].dtype must be 'uint8', got {dtype!r}")
+    stats = spec.normalizer.get("vision") or {}
+    if stats.get("mean") is None or stats.get("std") is None:
+        raise ValueError("spec.normalizer has no vision mean and std (per RGB channel, in [0, 1])")
+    mean = torch.as_tensor(stats["mean"]).flatten().tolist()
+    std = torch.as_tensor(stats["std"]).flatten().tolist()
     return VisionTTGRU(frame_shape=(channels, height, width), mean=mean, std=std, **options)
 
 
-def _audio(spec: Mapping, options: dict) -> nn.Module:
+def _audio(spec: Spec, options: dict) -> nn.Module:
     return AudioCNN(input_shape=_shape(spec, "audio", 3, "[2, F, Ta]"), **options)
 
 
-def _haptic(spec: Mapping, options: dict) -> nn.Module:
+def _haptic(spec: Spec, options: dict) -> nn.Module:
     return HapticCNN(input_shape=_shape(spec, "haptic", 2, "[J, Th]"), **options)
 
 
-ENCODERS: dict[str, tuple[Callable[[Mapping, dict], nn.Module], type[nn.Module], tuple[str, ...]]] = {
+ENCODERS: dict[str, tuple[Callable[[Spec, dict], nn.Module], type[nn.Module], tuple[str, ...]]] = {
     "vision": (_vision, VisionTTGRU, ("frame_shape", "mean", "std")),
     "audio": (_audio, AudioCNN, ("input_shape",)),
     "haptic": (_haptic, HapticCNN, ("input_shape",)),
@@ -133,12 +119,12 @@ def _options(where: str, cls: type, options: Mapping | None, derived: Sequence[s
     return options
 
 
-def build_classifier(spec: Mapping, model_cfg: Mapping) -> MultimodalClassifier:
+def build_classifier(spec: Spec | Mapping, model_cfg: Mapping) -> MultimodalClassifier:
     """Build encoders sized from the datamodule's spec, and the configured fusion.
 
     Args:
-        spec: the datamodule spec: ``classes`` (names), ``modalities`` (name -> ``shape`` of one example,
-            ``dtype``, ``rate_hz``) and ``normalizer`` (vision mean/std per RGB channel in [0, 1]).
+        spec: the datamodule's `~mmnet.spec.Spec` (classes, modality shapes and dtypes, and the vision
+            mean/std per RGB channel in [0, 1] in ``normalizer``), or its dict.
         model_cfg: plain mapping with keys
             ``modalities`` (list of names, in fusion order; default: every spec modality with an encoder),
             ``vision`` (``in_factors``: list or ``None`` to :func:`factorize` ``3*H*W`` into
@@ -149,18 +135,17 @@ def build_classifier(spec: Mapping, model_cfg: Mapping) -> MultimodalClassifier:
 
     Raises:
         ValueError: naming the key, for an unknown key or option, a modality without an encoder or absent
-            from the spec, an unknown fusion name, or a spec without classes.
+            from the spec, or an unknown fusion name.
     """
+    spec = Spec.from_dict(spec)
     cfg = dict(model_cfg)
     unknown = sorted(set(cfg) - {"modalities", "fusion", *ENCODERS})
     if unknown:
         raise ValueError(
             f"model: unknown key(s) {unknown}; expected some of {sorted({'modalities', 'fusion', *ENCODERS})}"
         )
-    classes = list(spec.get("classes") or [])
-    if not classes:
-        raise ValueError("spec['classes'] must list at least one class")
-    available = dict(spec.get("modalities") or {})
+    classes = list(spec.classes)
+    available = dict(spec.modalities)
     names = cfg.get("modalities")
     names = [m for m in available if m in ENCODERS] if names is None else [str(m) for m in names]
     if not names or len(set(names)) != len(names):

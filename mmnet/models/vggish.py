@@ -1,7 +1,7 @@
 """VGGish (Hershey et al., ICASSP 2017), the audio baseline of the bottle-contents task, from scratch.
 
 The published architecture on ``96 x 64`` log-mel patches (frames x mel bands, see
-:func:`mmnet.data.bottle_features.log_mel_patches`): 3x3 convolutions (stride 1, same padding) with
+:func:`mmnet.data.bottles.features.log_mel_patches`): 3x3 convolutions (stride 1, same padding) with
 ReLU and 2x2 max pools, ``conv64 - pool - conv128 - pool - conv256 - conv256 - pool - conv512 - conv512 -
 pool`` (to ``512 x 6 x 4``), then fully connected ``4096 - 4096`` with ReLU and a linear 128-d embedding.
 The paper fine-tunes the AudioSet-trained VGGish; no weights can be downloaded here, so it is trained

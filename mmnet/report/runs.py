@@ -15,8 +15,7 @@ from pathlib import Path
 import torch
 from omegaconf import OmegaConf
 
-from mmnet.data.behaviors import BEHAVIORS
-from mmnet.report.files import task_of
+from mmnet.data.cy101.behaviors import BEHAVIORS
 
 BEHAVIOR_ORDER: tuple[str, ...] = tuple(BEHAVIORS)
 """Table rows in the paper's order: press, grasp, hold, lift, drop, poke, push, shake, tap, look."""
@@ -144,9 +143,17 @@ def _with_labels(runs: list[Run], root: Path) -> list[Run]:
     return [replace(r, label=labels[r.path]) for r in runs]
 
 
+def task_of(results_path: Path) -> str:
+    """The task a ``results.json`` belongs to (``categorize`` when it does not say, or is unreadable)."""
+    try:
+        return str(json.loads(Path(results_path).read_text()).get("task", "categorize"))
+    except (json.JSONDecodeError, OSError):
+        return "categorize"
+
+
 def find_runs(root: Path | str) -> list[Run]:
     """Every categorization run at or under ``root`` (a run folder or a sweep), sorted by behavior then
-    model; segmentation and contents runs are `mmnet.report.segment`'s and `mmnet.report.contents`'s.
+    model (segmentation and contents runs have their own reports).
 
     Raises:
         FileNotFoundError: naming ``root`` when it does not exist or holds no ``results.json``.

@@ -11,14 +11,14 @@ import argparse
 import sys
 import time
 
-from mmnet.data.behaviors import behavior
-from mmnet.data.layouts.bottles import ACTIONS, CONTENTS
-from mmnet.data.synth.bottles import BottleSettings
-from mmnet.data.synth.bottles import generate as generate_bottles
-from mmnet.data.synth.cereal import CerealSettings
-from mmnet.data.synth.cereal import generate as generate_cereal
-from mmnet.data.synth.explore import ExploreSettings, generate
-from mmnet.data.synth.objects import PROTOTYPES
+from mmnet.data.bottles.layout import ACTIONS, CONTENTS
+from mmnet.data.bottles.synth.generate import BottleSettings
+from mmnet.data.bottles.synth.generate import generate as generate_bottles
+from mmnet.data.cereal.synth.generate import CerealSettings
+from mmnet.data.cereal.synth.generate import generate as generate_cereal
+from mmnet.data.cy101.behaviors import behavior
+from mmnet.data.cy101.synth.generate import ExploreSettings, generate
+from mmnet.data.cy101.synth.objects import PROTOTYPES
 
 
 def _explore(args: argparse.Namespace) -> None:

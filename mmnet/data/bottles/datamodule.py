@@ -1,0 +1,152 @@
+"""The bottle paper's examples as batches: single-action segments or all-actions concatenations.
+
+Examples (`mmnet.data.bottles.protocol`): each 6 s clip is cut into 5 equal segments; a single-action
+example is one segment of one clip of that action, an all-actions example one random segment of each of
+the 4 actions of the same bottle, concatenated (yaw, roll, pitch, shake). The Bi-GRU sees MFCC frames,
+standardised with statistics of the training clips; VGGish sees one 0.96 s log-mel patch per segment
+(the segment's middle 96 frames), standardised likewise. Batches::
+
+    {"x": float32 [B, T, 21] (bigru) or [B, P, 96, 64] (vggish), "lengths": int64 [B],
+     "label": int64 [B], "bottle": list of (content, fill)}
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from mmnet.data.bottles.features import VGGISH_PATCH_FRAMES, BottleMFCCSettings
+from mmnet.data.bottles.layout import CONTENTS, FILLS
+from mmnet.data.bottles.prepare import PreparedBottles
+from mmnet.data.bottles.protocol import (
+    Example,
+    all_action_examples,
+    content_fill_classes,
+    content_fill_label,
+    content_label,
+    encode,
+    single_action_examples,
+)
+from mmnet.data.datamodule import FoldDataModule
+from mmnet.data.normalize import Standardizer
+from mmnet.spec import ModalitySpec, Spec
+
+TARGETS = ("content", "content_fill")
+
+
+def target_classes(target: str) -> list:
+    """The class list of ``target``: 12 contents, or 34 content x fill classes (empty is one)."""
+    if target == "content":
+        return list(CONTENTS)
+    if target == "content_fill":
+        return content_fill_classes(CONTENTS, FILLS)
+    raise ValueError(f"target={target!r}: expected one of {TARGETS}")
+
+
+def target_label(target: str, bottle):
+    return content_label(bottle) if target == "content" else content_fill_label(bottle)
+
+
+def examples_for(data: PreparedBottles, rows: np.ndarray, action: str, kind: str, seed: int) -> list[Example]:
+    """The examples of clips ``rows`` for ``action`` (or ``all``), cut from the ``kind``'s feature frames."""
+    lengths = [len(a) for a in (data.mfcc if kind == "bigru" else data.log_mel)]
+    if action == "all":
+        return all_action_examples(data.table, rows, lengths, seed=seed)
+    return single_action_examples(data.table, rows, lengths, action)
+
+
+class BottleExamples(Dataset):
+    """Examples cut from the clips' feature frames, standardised with the training clips' statistics."""
+
+    def __init__(self, features, examples, labels, kind: str, scaler: Standardizer) -> None:
+        self.features, self.examples, self.labels, self.kind, self.scaler = (
+            features,
+            examples,
+            labels,
+            kind,
+            scaler,
+        )
+
+    def __len__(self) -> int:
+        return len(self.examples)
+
+    def __getitem__(self, i: int) -> dict:
+        example = self.examples[i]
+        if self.kind == "bigru":
+            x = np.concatenate([self.features[c][part] for c, part in example.parts])
+        else:
+            patches = []
+            for c, part in example.parts:
+                frames = self.features[c][part]
+                start = max(0, (len(frames) - VGGISH_PATCH_FRAMES) // 2)
+                patches.append(frames[start : start + VGGISH_PATCH_FRAMES])
+            x = np.stack(patches)
+        return {"x": torch.from_numpy(self.scaler(x)), "label": int(self.labels[i]), "bottle": example.bottle}
+
+
+def collate(items: list[dict]) -> dict:
+    lengths = torch.tensor([len(it["x"]) for it in items])
+    x = torch.zeros(len(items), int(lengths.max()), *items[0]["x"].shape[1:])
+    for b, it in enumerate(items):
+        x[b, : lengths[b]] = it["x"]
+    return {
+        "x": x,
+        "lengths": lengths,
+        "label": torch.tensor([it["label"] for it in items]),
+        "bottle": [it["bottle"] for it in items],
+    }
+
+
+class BottleDataModule(FoldDataModule):
+    """Train, validation and test examples of one split; standardisation from the training clips.
+
+    Args:
+        data: the prepared clips and their features.
+        rows: ``train``, ``val`` and ``test`` clip rows.
+        action: ``yaw``, ``roll``, ``pitch``, ``shake`` or ``all``.
+        target: ``content`` or ``content_fill``.
+        kind: ``bigru`` (MFCC frames) or ``vggish`` (log-mel patches).
+        batch_size, num_workers, pin_memory, seed: the loaders' (`~mmnet.data.datamodule.FoldDataModule`).
+    """
+
+    def __init__(
+        self,
+        data: PreparedBottles,
+        rows: dict[str, np.ndarray],
+        action: str,
+        target: str,
+        kind: str,
+        batch_size: int = 32,
+        num_workers: int = 0,
+        pin_memory: bool = False,
+        seed: int = 0,
+    ) -> None:
+        super().__init__(batch_size, num_workers, pin_memory, seed, collate=collate)
+        if kind not in ("bigru", "vggish"):
+            raise ValueError(f"model.kind={kind!r}: expected 'bigru' or 'vggish'")
+        self.classes = target_classes(target)
+        self.data, self.rows, self.action, self.target, self.kind = data, rows, action, target, kind
+        self.features = data.mfcc if kind == "bigru" else data.log_mel
+        # float32 statistics, as the published contents tables were measured with
+        self.scaler = Standardizer.fit(
+            [np.concatenate([self.features[i] for i in rows["train"]])], dtype=np.float32
+        )
+
+    def build_splits(self) -> dict[str, BottleExamples]:
+        splits = {}
+        for name, r in self.rows.items():
+            examples = examples_for(self.data, r, self.action, self.kind, self.seed)
+            labels = encode([target_label(self.target, e.bottle) for e in examples], self.classes)
+            splits[name] = BottleExamples(self.features, examples, labels, self.kind, self.scaler)
+        return splits
+
+    @property
+    def spec(self) -> Spec:
+        """The classes, and one example's ``audio`` stream: ``[T, 21]`` MFCC frames at 66.7 Hz (bigru)
+        or ``[P, 96, 64]`` log-mel patches (vggish), ``None`` where the length varies."""
+        self.setup()
+        x = self.datasets["train"][0]["x"]
+        rate = 1.0 / BottleMFCCSettings().hop_s if self.kind == "bigru" else None
+        audio = ModalitySpec((None, *x.shape[1:]), rate)
+        return Spec("classification", "recording", tuple(str(c) for c in self.classes), {"audio": audio})

@@ -1,0 +1,1 @@
+"""The synthetic bottle generator: robot motion, particle and liquid sounds through the bottle's modes."""

@@ -1,0 +1,1 @@
+"""The synthetic making-cereal generator: scenes, scripted performances, tracks and their sounds."""

@@ -1,0 +1,1 @@
+"""CY101 (Sinapov et al. 2014): objects explored by 10 behaviors, video + audio + haptics (`layout`)."""

@@ -1,0 +1,1 @@
+"""The synthetic CY101 generator: objects, motions, sounds, torques and frames of each behavior."""

@@ -1,1 +1,0 @@
-"""Readers of on-disk dataset layouts. Each turns a folder into an index of immutable recordings."""

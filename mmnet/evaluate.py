@@ -1,0 +1,55 @@
+"""``evaluate(cfg)``: every table and figure of a run or sweep, written into ``<run_dir>/report/``.
+
+``python evaluate.py run_dir=DIR`` calls it. Each ``results.json`` names the task family that wrote it
+(``task``; runs written before it did are categorization runs), and each family present under
+``run_dir`` writes its own files: `mmnet.tasks.categorize.report`, `mmnet.tasks.segment.report`,
+`mmnet.tasks.contents.report`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from omegaconf import DictConfig
+
+from mmnet.report.runs import task_of
+from mmnet.tasks.categorize.report import LoadTestBatches, categorize_report
+from mmnet.tasks.contents.report import contents_report
+from mmnet.tasks.segment.report import segment_report
+
+
+def evaluate(cfg: DictConfig, load_batches: LoadTestBatches | None = None) -> dict[str, Path]:
+    """Write the report of the run or sweep ``cfg.run_dir`` into ``<run_dir>/report/``.
+
+    Args:
+        cfg: ``run_dir`` (a run folder or a sweep of them) and ``ablation`` (run the modality ablation of
+            multimodal categorization runs whose checkpoints exist).
+        load_batches: ``(run_dir, fold) -> test batches`` for the ablation (default: rebuilt from each
+            run's config and data).
+
+    Returns:
+        file name -> path of every file written.
+
+    Raises:
+        FileNotFoundError: naming ``run_dir`` when it does not exist or holds no ``results.json``.
+    """
+    root = Path(cfg.run_dir)
+    out = root / "report"
+    if not root.is_dir():
+        raise FileNotFoundError(f"run folder {root} does not exist")
+    families = {task_of(p) for p in root.rglob("results.json")}
+    reports = {
+        "categorize": lambda: categorize_report(root, out, cfg.get("ablation", True), load_batches),
+        "segment": lambda: segment_report(root, out),
+        "contents": lambda: contents_report(root, out),
+    }
+    if not families:
+        raise FileNotFoundError(f"no results.json at or under {root}: is it a finished run or sweep?")
+    out.mkdir(parents=True, exist_ok=True)
+    written: dict[str, Path] = {}
+    for family in sorted(families & set(reports)):
+        family_written, table = reports[family]()
+        written |= family_written
+        print(f"{family} runs under {root}\n\n{table}")
+    print(f"report: {len(written)} files in {out}")
+    return written

@@ -1,0 +1,196 @@
+"""The categorization job (``task=categorize``): object-based cross-validation on one behavior.
+
+Each fold trains a `ClassificationTask` with Lightning, selects the checkpoint on the fold's validation
+objects, tests it on the held-out objects, and saves per-example predictions (``fold<k>/predictions.pt``:
+probabilities, also with the inputs truncated to 10%, 20%, ... of the interaction) and metrics
+(``fold<k>/metrics.json``). ``results.json`` holds per-fold and mean +- std accuracy and macro F1.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import lightning
+import numpy as np
+import torch
+from omegaconf import DictConfig
+from rich.console import Console
+from rich.table import Table
+from torchmetrics.functional.classification import (
+    multiclass_accuracy,
+    multiclass_confusion_matrix,
+    multiclass_f1_score,
+)
+
+from mmnet.data.cy101.datamodule import ExplorationDataModule
+from mmnet.data.cy101.prepare import PreparedData, prepare_data, summary
+from mmnet.files import save_torch, write_json
+from mmnet.report.plots import confusion_figure
+from mmnet.tasks.categorize.task import ClassificationTask
+from mmnet.tasks.folds import fit_and_select, model_options, summarize
+
+log = logging.getLogger(__name__)
+
+
+def _print_summary(info: dict) -> None:
+    console = Console()
+    table = Table(
+        title=f"{info['behavior']} ({info['folder']}): {info['recordings']} recordings, "
+        f"{info['objects']} objects, {info['categories']} categories"
+    )
+    table.add_column("modality")
+    table.add_column("per-example shape")
+    table.add_column("rate (Hz)")
+    for m, shape in info["shapes"].items():
+        table.add_row(m, " x ".join(map(str, shape)), f"{info['rates_hz'][m]:g}")
+    console.print(table)
+    for fold in info["folds"]:
+        console.print(
+            f"fold {fold['fold']}: train {fold['train']}, val {fold['val']}, test {fold['test']} "
+            f"(tests {', '.join(fold['test_objects'][:3])}, ...)"
+        )
+    if info["skipped"]:
+        console.print(f"[yellow]{len(info['skipped'])} recording(s) skipped:[/yellow]")
+        for p in info["skipped"]:
+            console.print(f"  {p['recording']}: {p['path']} ({p['kind']}; expected {p['expected']})")
+
+
+def _predict(task: ClassificationTask, datamodule: ExplorationDataModule, fractions: list[float]) -> dict:
+    """Per test example: object, execution, label, probabilities, and probabilities over interaction time."""
+    task.eval()
+    objects, executions, ids, labels, over_time = [], [], [], [], []
+    rows = datamodule.fold.test
+    features = datamodule.features
+    for batch in datamodule.test_dataloader():
+        batch = {k: v.to(task.device) if torch.is_tensor(v) else v for k, v in batch.items()}
+        over_time.append(task.probabilities(batch, fractions).cpu())
+        labels.append(batch["label"].cpu())
+        objects += list(batch["object"])
+        executions += batch["execution"].tolist()
+    ids = [features.recording_ids[i] for i in rows]
+    probs_over_time = torch.cat(over_time)
+    duration_s = features.arrays["vision"].shape[1] / features.rates_hz["vision"]
+    return {
+        "classes": features.classes,
+        "objects": objects,
+        "executions": executions,
+        "recording_ids": ids,
+        "labels": torch.cat(labels),
+        "probs": probs_over_time[:, -1],
+        "probs_over_time": probs_over_time,
+        "time_s": torch.tensor(fractions) * duration_s,
+    }
+
+
+def fold_metrics(predictions: dict) -> dict:
+    probs, labels = predictions["probs"], predictions["labels"]
+    n = len(predictions["classes"])
+    return {
+        "accuracy": float(multiclass_accuracy(probs, labels, n, average="micro")),
+        "macro_f1": float(multiclass_f1_score(probs, labels, n, average="macro")),
+        "per_class_f1": multiclass_f1_score(probs, labels, n, average="none").tolist(),
+        "confusion": multiclass_confusion_matrix(probs, labels, n).tolist(),
+    }
+
+
+def _log_test_metrics(trainer: lightning.Trainer, metrics: dict, classes: list[str]) -> None:
+    """Per-class F1 and confusion matrix of the selected checkpoint's test, into the fold's TensorBoard."""
+    writer = trainer.logger.experiment
+    step = trainer.global_step
+    writer.add_scalar("test/accuracy", metrics["accuracy"], step)
+    writer.add_scalar("test/macro_f1", metrics["macro_f1"], step)
+    for name, value in zip(classes, metrics["per_class_f1"], strict=True):
+        writer.add_scalar(f"test_f1/{name}", value, step)
+    writer.add_figure("test/confusion", confusion_figure(np.array(metrics["confusion"]), classes), step)
+    writer.flush()
+
+
+class CategorizeJob:
+    """The folds of one behavior's recordings for one model (`mmnet.tasks.folds.FamilyJob`)."""
+
+    name = "categorize"
+
+    def __init__(self, cfg: DictConfig) -> None:
+        self.cfg = cfg
+        self.data: PreparedData | None = None
+        self.modalities: list[str] = []
+
+    def prepare(self, run_dir: Path) -> list[int]:
+        cfg = self.cfg
+        self.data = data = prepare_data(cfg)
+        info = summary(data)
+        _print_summary(info)
+        write_json(run_dir / "data_summary.json", info)
+        write_json(run_dir / "skipped.json", info["skipped"])
+        self.modalities = [m for m in cfg.model.modalities if m in data.features.arrays]
+        if not self.modalities:  # e.g. the audio model on look: a sweep over all pairs goes on past it
+            Console().print(
+                f"[yellow]{data.behavior.name} records none of {list(cfg.model.modalities)}: "
+                f"nothing to train for model {cfg.model.name}[/yellow]"
+            )
+            write_json(
+                run_dir / "not_applicable.json", {"behavior": data.behavior.name, "model": cfg.model.name}
+            )
+            return []
+        if len(self.modalities) < len(cfg.model.modalities):
+            log.warning(
+                "%s records only %s: model %s uses those", data.behavior.name, self.modalities, cfg.model.name
+            )
+        return [fold.index for fold in data.folds]
+
+    def run_fold(self, index: int, fold_dir: Path) -> dict | None:
+        """Train, select and test one fold on the modalities the behavior records."""
+        cfg, data = self.cfg, self.data
+        fold = next(f for f in data.folds if f.index == index)
+        lightning.seed_everything(cfg.seed + fold.index, workers=True, verbose=False)
+        datamodule = ExplorationDataModule(
+            data.features,
+            fold,
+            batch_size=cfg.data.batch_size,
+            num_workers=cfg.data.num_workers,
+            pin_memory=cfg.data.pin_memory,
+            seed=cfg.seed + fold.index,
+            modalities=self.modalities,
+        )
+        task = ClassificationTask(
+            datamodule.spec,
+            model_options(cfg) | {"modalities": self.modalities},
+            lr=cfg.optim.lr,
+            weight_decay=cfg.optim.weight_decay,
+            label_smoothing=cfg.optim.label_smoothing,
+        )
+        trainer, task = fit_and_select(cfg, task, datamodule, fold_dir)
+        if task is None:
+            return None
+        fractions = [float(f) for f in np.linspace(0.1, 1.0, cfg.eval.time_steps)]
+        predictions = _predict(task, datamodule, fractions)
+        save_torch(fold_dir / "predictions.pt", predictions)
+        metrics = {
+            "fold": fold.index,
+            "test_objects": list(fold.test_groups),
+            "val_objects": list(fold.val_groups),
+            **fold_metrics(predictions),
+        }
+        _log_test_metrics(trainer, metrics, predictions["classes"])
+        log.info(
+            "fold %d: test accuracy %.3f, macro F1 %.3f", fold.index, metrics["accuracy"], metrics["macro_f1"]
+        )
+        return metrics
+
+    def results(self, per_fold: list[dict]) -> dict:
+        return {
+            "classes": self.data.features.classes,
+            "folds": per_fold,
+            **summarize(per_fold, ("accuracy", "macro_f1")),
+            "behavior": self.data.behavior.name,
+            "model": self.cfg.model.name,
+            "data": self.cfg.data.name,
+        }
+
+    def describe(self, results: dict) -> str:
+        return (
+            f"{self.cfg.model.name} on {self.data.behavior.name}: accuracy "
+            f"{100 * results['accuracy']['mean']:.1f} +- {100 * results['accuracy']['std']:.1f}%, "
+            f"macro F1 {results['macro_f1']['mean']:.3f}"
+        )

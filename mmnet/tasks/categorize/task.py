@@ -1,0 +1,93 @@
+"""Classification of whole recordings (object category from one behavior's streams) as a LightningModule."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import torch
+import torch.nn.functional as F
+from torchmetrics import MetricCollection
+from torchmetrics.classification import MulticlassAccuracy, MulticlassF1Score
+
+from mmnet.models.classifier import build_classifier
+from mmnet.spec import Spec
+from mmnet.tasks.base import BaseTask
+
+MODALITIES = ("vision", "audio", "haptic")
+
+
+def truncate(batch: dict, fraction: float) -> dict:
+    """Keep the first ``fraction`` of every stream's time axis (the last axis but vision's ``T``).
+
+    What comes after is set to zero: the training mean for the normalised audio and haptic streams, and
+    for vision the last kept frame is repeated, so a model sees an interaction that stopped early.
+    """
+    out = dict(batch)
+    for name in MODALITIES:
+        if name not in batch:
+            continue
+        x = batch[name]
+        axis = 1 if name == "vision" else x.ndim - 1
+        length = x.shape[axis]
+        keep = max(1, int(round(fraction * length)))
+        if keep >= length:
+            continue
+        if name == "vision":
+            tail = x[:, keep - 1 : keep].expand(-1, length - keep, *x.shape[2:])
+            out[name] = torch.cat([x[:, :keep], tail], dim=1)
+        else:
+            out[name] = torch.cat([x[..., :keep], torch.zeros_like(x[..., keep:])], dim=-1)
+    return out
+
+
+class ClassificationTask(BaseTask):
+    """Cross-entropy on logits, Adam with weight decay, accuracy and macro F1 per split (``val_acc``
+    selects the checkpoint).
+
+    Args:
+        spec: the datamodule's `~mmnet.spec.Spec` (classes, modality shapes and rates, normaliser
+            statistics); saved in the checkpoint so that a model can be rebuilt without the dataset.
+        model: the model configuration for `mmnet.models.classifier.build_classifier`.
+        lr: Adam learning rate.
+        weight_decay: L2 penalty, applied by the optimiser (it acts: it is part of every update).
+        label_smoothing: cross-entropy label smoothing.
+    """
+
+    def __init__(
+        self,
+        spec: Spec | Mapping,
+        model: Mapping,
+        lr: float = 1e-4,
+        weight_decay: float = 0.0,
+        label_smoothing: float = 0.0,
+    ) -> None:
+        super().__init__(spec, model, lr, weight_decay)
+
+    def configure_models(self) -> None:
+        self.model = build_classifier(self.spec, self.hparams.model)
+
+    def configure_metrics(self) -> MetricCollection:
+        n = len(self.classes)
+        return MetricCollection(
+            {"acc": MulticlassAccuracy(n, average="micro"), "macro_f1": MulticlassF1Score(n, average="macro")}
+        )
+
+    def forward(self, batch: dict, modalities: Sequence[str] | None = None) -> torch.Tensor:
+        """Logits ``[B, n_classes]``."""
+        return self.model(batch, modalities)
+
+    def evaluate(self, batch: dict, stage: str):
+        logits = self(batch)
+        loss = F.cross_entropy(logits, batch["label"], label_smoothing=self.hparams.label_smoothing)
+        return loss, logits.detach(), batch["label"], len(batch["label"])
+
+    @torch.no_grad()
+    def probabilities(
+        self, batch: dict, fractions: Sequence[float] = (1.0,), modalities: Sequence[str] | None = None
+    ) -> torch.Tensor:
+        """Class probabilities ``[B, len(fractions), n_classes]`` with inputs truncated to each fraction."""
+        was_training = self.training
+        self.eval()
+        probs = [F.softmax(self(truncate(batch, f), modalities), dim=-1) for f in fractions]
+        self.train(was_training)
+        return torch.stack(probs, dim=1)

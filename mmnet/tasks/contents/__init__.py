@@ -1,0 +1,1 @@
+"""Bottle contents (and fill level) from manipulation sounds: Bi-GRU over MFCC frames, VGGish."""

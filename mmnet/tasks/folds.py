@@ -1,0 +1,150 @@
+"""The one fold loop of every task family, and the Lightning fit that each fold's body runs.
+
+A family supplies a `FamilyJob`: how to prepare its data, which folds there are, the body of one fold
+(train, select on validation, test; returns the fold's metrics) and how to summarise them. The loop here
+does the rest the same way for all: a fold whose ``fold<k>/metrics.json`` exists is reused when the
+same command runs again on the same output folder, a fold interrupted mid-training resumes from its
+``last.ckpt`` (`fit_and_select`), every file is written atomically, and ``results.json`` holds per-fold
+values with mean ± std over folds (`summarize`).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Protocol
+
+import lightning
+import numpy as np
+from lightning.pytorch.callbacks import EarlyStopping, ModelCheckpoint, RichProgressBar
+from lightning.pytorch.loggers import TensorBoardLogger
+from omegaconf import DictConfig, OmegaConf
+from rich.console import Console
+
+from mmnet.files import write_json
+from mmnet.tasks.base import BaseTask
+
+log = logging.getLogger(__name__)
+
+
+class FamilyJob(Protocol):
+    """What a task family supplies to `cross_validate`."""
+
+    name: str
+    """The family (``categorize``, ``segment``, ``contents``), written as ``results.json``'s ``task``."""
+
+    def prepare(self, run_dir: Path) -> list[int]:
+        """Prepare the data and write the run's data files; returns the fold indices to run (none: the
+        configured model has nothing to train on this data)."""
+
+    def run_fold(self, index: int, fold_dir: Path) -> dict | None:
+        """Train, select and test fold ``index`` in ``fold_dir``; its metrics, or None off rank 0."""
+
+    def results(self, per_fold: list[dict]) -> dict:
+        """``results.json`` of the folds' metrics (without ``task``)."""
+
+    def describe(self, results: dict) -> str:
+        """One line for the console."""
+
+
+def cross_validate(job: FamilyJob, run_dir: Path) -> dict:
+    """Run every fold of ``job`` that has not finished before, then write ``results.json``.
+
+    Returns:
+        the results, or ``{}`` when there is nothing to train or on the non-zero ranks of a distributed run.
+    """
+    run_dir.mkdir(parents=True, exist_ok=True)
+    per_fold: list[dict | None] = []
+    for index in job.prepare(run_dir):
+        fold_dir = run_dir / f"fold{index}"
+        metrics = finished_metrics(fold_dir, f"fold {index}")
+        if metrics is None:
+            fold_dir.mkdir(parents=True, exist_ok=True)
+            metrics = job.run_fold(index, fold_dir)
+            if metrics is not None:
+                write_json(fold_dir / "metrics.json", metrics)
+        per_fold.append(metrics)  # every rank of a distributed run takes part in every fold
+    if not per_fold or not all(per_fold):
+        return {}
+    results = {"task": job.name, **job.results(per_fold)}
+    write_json(run_dir / "results.json", results)
+    Console().print(f"[bold]{job.describe(results)} over {len(per_fold)} fold(s) -> {run_dir}")
+    return results
+
+
+def finished_metrics(fold_dir: Path, what: str) -> dict | None:
+    """The metrics of a fold that finished in an earlier run of the same command, else None."""
+    path = fold_dir / "metrics.json"
+    if not path.is_file():
+        return None
+    log.info("%s finished before: reusing %s", what, path)
+    return json.loads(path.read_text())
+
+
+def summarize(per_fold: list[dict], keys: Sequence[str]) -> dict:
+    """``{key: {"mean", "std", "per_fold"}}`` for each of ``keys`` that every fold has (std over folds,
+    ddof 0)."""
+    out = {}
+    for key in keys:
+        if all(key in f for f in per_fold):
+            values = np.array([f[key] for f in per_fold], dtype=float)
+            out[key] = {"mean": float(values.mean()), "std": float(values.std()), "per_fold": values.tolist()}
+    return out
+
+
+def model_options(cfg: DictConfig) -> dict:
+    """``cfg.model`` as a plain dict without its ``name`` (what a task's model builder takes)."""
+    return {k: v for k, v in OmegaConf.to_container(cfg.model, resolve=True).items() if k != "name"}
+
+
+def make_trainer(cfg: DictConfig, fold_dir: Path, monitor: str, mode: str) -> lightning.Trainer:
+    """The fold's Lightning trainer: best (by ``monitor``) and last checkpoints, TensorBoard logs."""
+    t = cfg.trainer
+    callbacks = [
+        ModelCheckpoint(
+            dirpath=fold_dir / "checkpoints",
+            filename="best",
+            monitor=monitor,
+            mode=mode,
+            save_last=True,
+            auto_insert_metric_name=False,
+        )
+    ]
+    if cfg.callbacks.early_stopping.enabled:
+        callbacks.append(
+            EarlyStopping(monitor=monitor, mode=mode, patience=cfg.callbacks.early_stopping.patience)
+        )
+    if cfg.progress:
+        callbacks.append(RichProgressBar(leave=False))
+    return lightning.Trainer(
+        max_epochs=t.max_epochs,
+        accelerator=t.accelerator,
+        devices=t.devices,
+        strategy=t.strategy,
+        precision=t.precision,
+        deterministic=t.deterministic,
+        gradient_clip_val=t.gradient_clip_val,
+        log_every_n_steps=t.log_every_n_steps,
+        limit_train_batches=t.limit_train_batches,
+        callbacks=callbacks,
+        logger=TensorBoardLogger(str(fold_dir), name="tb", version=""),
+        enable_progress_bar=cfg.progress,
+        enable_model_summary=False,
+        default_root_dir=str(fold_dir),
+    )
+
+
+def fit_and_select(
+    cfg: DictConfig, task: BaseTask, datamodule: lightning.LightningDataModule, fold_dir: Path
+) -> tuple[lightning.Trainer, BaseTask | None]:
+    """Fit ``task`` (resuming from the fold's ``last.ckpt``); returns the trainer and the task at its best
+    checkpoint by ``task.monitor`` (None on the non-zero ranks of a distributed run)."""
+    trainer = make_trainer(cfg, fold_dir, task.monitor, task.mode)
+    last = fold_dir / "checkpoints" / "last.ckpt"
+    trainer.fit(task, datamodule, ckpt_path=str(last) if last.is_file() else None)
+    if not trainer.is_global_zero:
+        return trainer, None
+    best = fold_dir / "checkpoints" / "best.ckpt"
+    return trainer, type(task).load_from_checkpoint(best, map_location="cpu") if best.is_file() else task

@@ -1,0 +1,225 @@
+"""Tables and figures of segmentation runs (``task=segment``, paper 000), written into ``<dir>/report/``.
+
+- ``segmentation_table.{md,csv}``: per run, isolated accuracy (classical HMMs), frame accuracy, edit and
+  F1@{10,25,50}, mean +- std over folds;
+- ``isolated_per_class.{md,csv}`` and ``frame_per_class.{md,csv}``: per run, the diagonal of the
+  row-normalised confusion (the paper's Tables II and III layout: rows settings, columns classes);
+- ``confusion_isolated_<run>.{md,png}`` (Table I) and ``confusion_frames_<run>.{md,png}`` (Table IV);
+- ``timeline_<run>_fold<k>.png``: true and predicted segments of every test recording.
+
+It reads only what training wrote: ``results.json`` and ``fold<k>/predictions.pt``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import logging
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from omegaconf import OmegaConf
+
+from mmnet import files
+from mmnet.report.plots import confusion_figure, row_normalised, timeline_figure
+from mmnet.report.runs import task_of
+
+log = logging.getLogger(__name__)
+
+SHORT = {
+    "open milk box": "OM",
+    "pour milk": "PM",
+    "close milk box": "CM",
+    "open cereal box": "OB",
+    "pour cereals": "PC",
+    "close cereal box": "CB",
+    "garbage": "N",
+}
+"""The paper's column abbreviations (N: the null/garbage class)."""
+SCORES = (
+    ("isolated_accuracy", "isolated acc. (%)", 100.0),
+    ("frame_accuracy", "frame acc. (%)", 100.0),
+    ("edit", "edit", 1.0),
+    ("f1@10", "F1@10", 1.0),
+    ("f1@25", "F1@25", 1.0),
+    ("f1@50", "F1@50", 1.0),
+)
+FEATURE_RATE_HZ = 120.0
+
+
+@dataclass(frozen=True)
+class SegmentRun:
+    """One finished segmentation run: its folder, a label for tables, and its ``results.json``."""
+
+    path: Path
+    label: str
+    results: dict = field(repr=False)
+
+    @property
+    def classes(self) -> list[str]:
+        return list(self.results["classes"])
+
+    @property
+    def folds(self) -> list[int]:
+        return [int(f["fold"]) for f in self.results["folds"]]
+
+
+def _label(path: Path, results: dict) -> str:
+    """``hmm audio a5``, ``hmm audio+pose d early a5``, ``ctc audio+pose d+theta early a5 grammar``."""
+    cfg_path = path / ".hydra" / "config.yaml"
+    cfg = OmegaConf.load(cfg_path) if cfg_path.is_file() else None
+    modalities = results.get("modalities", [])
+    features = results.get("features", {})
+    parts = [results.get("model", "?"), "+".join(modalities)]
+    if "pose" in modalities:
+        parts.append(str(features.get("pose", "")))
+    if len(modalities) > 1 and cfg is not None:
+        parts.append(str(OmegaConf.select(cfg, "model.fusion", default="")))
+    if "audio" in modalities:
+        parts.append(f"a{features.get('audio_coefficients', '?')}")
+    if cfg is not None and OmegaConf.select(cfg, "model.hmm.grammar", default=False):
+        parts.append("grammar")
+    if cfg is not None and OmegaConf.select(cfg, "model.supervision", default="frames") == "transcript":
+        parts.append("transcript")
+    return " ".join(p for p in parts if p)
+
+
+def find_segment_runs(root: Path) -> list[SegmentRun]:
+    """Every segmentation run at or under ``root``; labels made unique by the folder name."""
+    paths = sorted(p.parent for p in Path(root).rglob("results.json") if task_of(p) == "segment")
+    runs = [SegmentRun(p, _label(p, r := json.loads((p / "results.json").read_text())), r) for p in paths]
+    counts: dict[str, int] = {}
+    for r in runs:
+        counts[r.label] = counts.get(r.label, 0) + 1
+    return [
+        SegmentRun(r.path, f"{r.label} ({r.path.name})", r.results) if counts[r.label] > 1 else r
+        for r in runs
+    ]
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9.+-]+", "_", text).strip("_")
+
+
+def _cell(stats: dict | None, scale: float) -> str:
+    if not stats:
+        return "-"
+    return f"{scale * stats['mean']:.1f} ± {scale * stats['std']:.1f}"
+
+
+def _summary(runs: list[SegmentRun]) -> tuple[str, str]:
+    header = ["run", *(title for _, title, _ in SCORES)]
+    lines = [
+        "Segmentation runs, mean ± std over folds. Isolated: pre-segmented labelled segments classified by",
+        "the maximum forward likelihood (classical HMMs). Frames: 120 Hz frame labels of the continuous",
+        "decoding; edit and F1@k as the MS-TCN evaluation computes them, garbage as background.",
+        "",
+        "| " + " | ".join(header) + " |",
+        "|---|" + "---:|" * len(SCORES),
+    ]
+    table = io.StringIO()
+    writer = csv.writer(table, lineterminator="\n")
+    writer.writerow(["run", *(f"{k}_{s}" for k, _, _ in SCORES for s in ("mean", "std")), "folds", "path"])
+    for r in runs:
+        res = r.results
+        lines.append("| " + " | ".join([r.label, *(_cell(res.get(k), s) for k, _, s in SCORES)]) + " |")
+        values = []
+        for key, _, scale in SCORES:
+            stats = res.get(key)
+            values += [f"{scale * stats['mean']:.3f}", f"{scale * stats['std']:.3f}"] if stats else ["", ""]
+        writer.writerow([r.label, *values, len(r.folds), str(r.path)])
+    return "\n".join(lines) + "\n", table.getvalue()
+
+
+def _per_class(runs: list[SegmentRun], key: str, what: str) -> tuple[str, str] | None:
+    rows = [(r, np.asarray(r.results[key])) for r in runs if key in r.results]
+    if not rows:
+        return None
+    classes = rows[0][0].classes
+    short = [SHORT.get(c, c) for c in classes]
+    lines = [
+        f"{what}: fraction of each class's {'segments' if 'isolated' in key else 'frames'} recognised "
+        "(diagonal of the row-normalised confusion, mean over folds).",
+        "",
+        "| run | " + " | ".join(short) + " | mean |",
+        "|---|" + "---:|" * (len(short) + 1),
+    ]
+    table = io.StringIO()
+    writer = csv.writer(table, lineterminator="\n")
+    writer.writerow(["run", *classes, "mean"])
+    for r, matrix in rows:
+        diagonal = np.diag(row_normalised(matrix))
+        lines.append(
+            f"| {r.label} | " + " | ".join(f"{v:.2f}" for v in diagonal) + f" | {diagonal.mean():.2f} |"
+        )
+        writer.writerow([r.label, *(f"{v:.4f}" for v in diagonal), f"{diagonal.mean():.4f}"])
+    return "\n".join(lines) + "\n", table.getvalue()
+
+
+def _confusion_markdown(matrix: np.ndarray, classes: list[str], title: str) -> str:
+    short = [SHORT.get(c, c) for c in classes]
+    norm = row_normalised(matrix)
+    lines = [title, "", "| true \\ predicted | " + " | ".join(short) + " |", "|---|" + "---:|" * len(short)]
+    for name, row in zip(classes, norm, strict=True):
+        lines.append(f"| {name} | " + " | ".join(f"{v:.2f}" for v in row) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _timelines(run: SegmentRun, out: Path) -> dict[str, Path]:
+    written = {}
+    for k in run.folds:
+        path = run.path / f"fold{k}" / "predictions.pt"
+        if not path.is_file():
+            log.warning("%s: no %s; its timeline is left out", run.path, path)
+            continue
+        predictions = torch.load(path, map_location="cpu", weights_only=True)
+        rows = [(f["id"], np.asarray(f["true"]), np.asarray(f["pred"])) for f in predictions["frames"]]
+        name = f"timeline_{_slug(run.label)}_fold{k}.png"
+        fig = timeline_figure(
+            rows, run.classes, FEATURE_RATE_HZ, title=f"{run.label}, fold {k}: test recordings"
+        )
+        written[name] = files.save_figure(fig, out / name)
+    return written
+
+
+def segment_report(root: Path, out: Path) -> tuple[dict[str, Path], str]:
+    """Write the report of every segmentation run under ``root`` into ``out``.
+
+    Returns:
+        file name -> path of what was written, and the summary table as Markdown (empty without runs).
+    """
+    runs = find_segment_runs(root)
+    if not runs:
+        return {}, ""
+    written: dict[str, Path] = {}
+    md, table = _summary(runs)
+    written["segmentation_table.md"] = files.write_text(out / "segmentation_table.md", md)
+    written["segmentation_table.csv"] = files.write_text(out / "segmentation_table.csv", table)
+    for key, what, stem in (
+        ("isolated_confusion", "Isolated classification", "isolated_per_class"),
+        ("frame_confusion", "Continuous segmentation", "frame_per_class"),
+    ):
+        tables = _per_class(runs, key, what)
+        if tables is not None:
+            written[f"{stem}.md"] = files.write_text(out / f"{stem}.md", tables[0])
+            written[f"{stem}.csv"] = files.write_text(out / f"{stem}.csv", tables[1])
+    for r in runs:
+        for key, kind in (("isolated_confusion", "isolated"), ("frame_confusion", "frames")):
+            if key not in r.results:
+                continue
+            matrix = np.asarray(r.results[key])
+            title = f"{r.label}: {kind} confusion (row-normalised, mean over {len(r.folds)} folds)"
+            stem = f"confusion_{kind}_{_slug(r.label)}"
+            written[f"{stem}.md"] = files.write_text(
+                out / f"{stem}.md", _confusion_markdown(matrix, r.classes, title)
+            )
+            short = [SHORT.get(c, c) for c in r.classes]
+            written[f"{stem}.png"] = files.save_figure(
+                confusion_figure(matrix, short, title), out / f"{stem}.png"
+            )
+        written |= _timelines(r, out)
+    return written, md
