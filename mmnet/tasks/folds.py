@@ -66,7 +66,7 @@ def cross_validate(job: FamilyJob, run_dir: Path) -> dict:
             if metrics is not None:
                 write_json(fold_dir / "metrics.json", metrics)
         per_fold.append(metrics)  # every rank of a distributed run takes part in every fold
-    if not per_fold or not all(per_fold):
+    if not per_fold or any(metrics is None for metrics in per_fold):
         return {}
     results = {"task": job.name, **job.results(per_fold)}
     write_json(run_dir / "results.json", results)

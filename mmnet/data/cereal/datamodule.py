@@ -27,8 +27,10 @@ FEATURE_RATE_HZ = 120.0
 
 
 def pool_frames(x: np.ndarray, labels: np.ndarray, stride: int) -> tuple[np.ndarray, np.ndarray]:
-    """Average ``[T, D]`` features over blocks of ``stride`` frames (the last block may be shorter);
-    each block takes the label of its middle frame. Returns ``[ceil(T / stride), D]`` and its labels."""
+    """Average ``[T, D]`` features over blocks of ``stride`` frames; each block takes the label of its
+    middle frame. A last block shorter than ``stride`` is completed by repeating the recording's last frame
+    before averaging (edge padding, so it leans towards that frame). Returns ``[ceil(T / stride), D]``
+    and its labels."""
     if stride == 1:
         return x, labels
     n = len(x)

@@ -32,9 +32,9 @@ class AblationRow:
 
 
 def _load_best(path: Path) -> torch.nn.Module:
-    from mmnet.tasks.categorize.task import ClassificationTask
+    from mmnet.tasks.categorize.task import CategorizeTask
 
-    return ClassificationTask.load_from_checkpoint(path, map_location="cpu")
+    return CategorizeTask.load_from_checkpoint(path, map_location="cpu")
 
 
 def _model_modalities(task: torch.nn.Module) -> list[str]:
@@ -68,7 +68,7 @@ def modality_ablation(
             iterable such as a DataLoader, read once per setting.
         modalities: the model's modalities; default those in the first checkpoint's hyper-parameters.
         load_task: path -> model in eval mode with ``forward(batch, modalities=...) -> [B, C]`` logits;
-            default ``ClassificationTask.load_from_checkpoint`` on the CPU.
+            default ``CategorizeTask.load_from_checkpoint`` on the CPU.
 
     Returns:
         ``all`` first, then ``without <m>`` for each modality, accuracy in [0, 1] per fold.

@@ -1,6 +1,6 @@
 """The categorization job (``task=categorize``): object-based cross-validation on one behavior.
 
-Each fold trains a `ClassificationTask` with Lightning, selects the checkpoint on the fold's validation
+Each fold trains a `CategorizeTask` with Lightning, selects the checkpoint on the fold's validation
 objects, tests it on the held-out objects, and saves per-example predictions (``fold<k>/predictions.pt``:
 probabilities, also with the inputs truncated to 10%, 20%, ... of the interaction) and metrics
 (``fold<k>/metrics.json``). ``results.json`` holds per-fold and mean +- std accuracy and macro F1.
@@ -27,7 +27,7 @@ from mmnet.data.cy101.datamodule import ExplorationDataModule
 from mmnet.data.cy101.prepare import PreparedData, prepare_data, summary
 from mmnet.files import save_torch, write_json
 from mmnet.report.plots import confusion_figure
-from mmnet.tasks.categorize.task import ClassificationTask
+from mmnet.tasks.categorize.task import CategorizeTask
 from mmnet.tasks.folds import fit_and_select, model_options, summarize
 
 log = logging.getLogger(__name__)
@@ -56,7 +56,7 @@ def _print_summary(info: dict) -> None:
             console.print(f"  {p['recording']}: {p['path']} ({p['kind']}; expected {p['expected']})")
 
 
-def _predict(task: ClassificationTask, datamodule: ExplorationDataModule, fractions: list[float]) -> dict:
+def _predict(task: CategorizeTask, datamodule: ExplorationDataModule, fractions: list[float]) -> dict:
     """Per test example: object, execution, label, probabilities, and probabilities over interaction time."""
     task.eval()
     objects, executions, ids, labels, over_time = [], [], [], [], []
@@ -153,7 +153,7 @@ class CategorizeJob:
             seed=cfg.seed + fold.index,
             modalities=self.modalities,
         )
-        task = ClassificationTask(
+        task = CategorizeTask(
             datamodule.spec,
             model_options(cfg) | {"modalities": self.modalities},
             lr=cfg.optim.lr,

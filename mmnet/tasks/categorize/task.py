@@ -40,7 +40,7 @@ def truncate(batch: dict, fraction: float) -> dict:
     return out
 
 
-class ClassificationTask(BaseTask):
+class CategorizeTask(BaseTask):
     """Cross-entropy on logits, Adam with weight decay, accuracy and macro F1 per split (``val_acc``
     selects the checkpoint).
 

@@ -27,6 +27,9 @@ from mmnet.tasks.folds import fit_and_select, model_options, summarize
 
 log = logging.getLogger(__name__)
 
+FEATURES = {"bigru": "mfcc", "vggish": "log_mel"}
+"""model.kind -> the feature stream it reads: MFCC frames or VGGish log-mel patches."""
+
 
 def split_rows(data: PreparedBottles, target: str, seed: int) -> dict[str, np.ndarray]:
     """Train / validation / test clip rows: 5:1 per class by trial, then 4:1 of the training trials."""
@@ -87,6 +90,8 @@ class ContentsJob:
             raise ValueError(
                 f"task=contents splits 5:1 per class (cv=per_class), got cv.kind={cfg.cv.kind!r}"
             )
+        if cfg.model.kind not in FEATURES:
+            raise ValueError(f"model.kind={cfg.model.kind!r}: expected one of {sorted(FEATURES)}")
         self.cfg = cfg
         self.data: PreparedBottles | None = None
 
@@ -106,7 +111,7 @@ class ContentsJob:
             rows,
             cfg.action.name,
             cfg.target,
-            cfg.model.kind,
+            FEATURES[cfg.model.kind],
             batch_size=cfg.data.batch_size,
             num_workers=cfg.data.num_workers,
             pin_memory=cfg.data.pin_memory,
@@ -121,7 +126,7 @@ class ContentsJob:
         metrics = {"fold": index, "train_clips": len(rows["train"]), "test_clips": len(rows["test"])}
         metrics |= split_metrics(predictions)
         log.info(
-            "split %d: test accuracy %.3f over %d examples", index, metrics["accuracy"], metrics["examples"]
+            "fold %d: test accuracy %.3f over %d examples", index, metrics["accuracy"], metrics["examples"]
         )
         return metrics
 

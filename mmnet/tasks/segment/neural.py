@@ -12,10 +12,10 @@ from mmnet.data.cereal.prepare import PreparedCereal
 from mmnet.data.cereal.views import ViewSpec
 from mmnet.data.splits import Fold
 from mmnet.tasks.folds import fit_and_select, model_options
-from mmnet.tasks.segment.task import SegmentationTask
+from mmnet.tasks.segment.task import SegmentTask
 
 
-def decode_recordings(task: SegmentationTask, datamodule: CerealDataModule, split: str) -> dict:
+def decode_recordings(task: SegmentTask, datamodule: CerealDataModule, split: str) -> dict:
     """Per recording of ``split``: true and predicted 120 Hz frame labels (``predictions.pt`` format)."""
     task.eval()
     recordings = {r.id: r for r in datamodule.recordings[split]}
@@ -50,7 +50,7 @@ def fit_and_predict(
         pin_memory=cfg.data.pin_memory,
         seed=cfg.seed + fold.index,
     )
-    task = SegmentationTask(datamodule.spec, model_options(cfg), cfg.optim.lr, cfg.optim.weight_decay)
+    task = SegmentTask(datamodule.spec, model_options(cfg), cfg.optim.lr, cfg.optim.weight_decay)
     _, task = fit_and_select(cfg, task, datamodule, fold_dir)
     if task is None:
         return {}, {}

@@ -52,7 +52,7 @@ def merge_short_runs(labels: np.ndarray, min_frames: int) -> np.ndarray:
         out[starts[i] : ends[i]] = out[starts[i] - 1] if i > 0 else out[ends[i]]
 
 
-class SegmentationTask(BaseTask):
+class SegmentTask(BaseTask):
     """Encoder + sequence head trained with Adam (weight decay acts in every update); the validation frame
     accuracy (``val_frame_acc``, padding ignored) selects the checkpoint.
 
