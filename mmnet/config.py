@@ -50,7 +50,7 @@ class BaseDataConfig:
 
 
 @dataclass
-class SynthConfig:
+class ExploreSynthConfig:
     """Settings of the synthetic generator that writes a missing dataset (`mmnet.data.synth`)."""
 
     seed: int = 0
@@ -60,11 +60,11 @@ class SynthConfig:
 
 
 @dataclass
-class DataConfig(BaseDataConfig):
+class ExplorationDataConfig(BaseDataConfig):
     """An exploration dataset (CY101 layout): where it lives, how to treat bad input, its features."""
 
     layout: str = "cy101"
-    generate: SynthConfig | None = None
+    generate: ExploreSynthConfig | None = None
     features: ExplorationFeatures = field(default_factory=ExplorationFeatures)
     batch_size: int = 5
 
@@ -93,7 +93,7 @@ class CNNModelConfig:
 
 
 @dataclass
-class ModelConfig:
+class ClassifierModelConfig:
     """Encoders per modality and a fusion (`mmnet.models.classifier.build_classifier`).
 
     ``fusion`` holds ``name`` (single, early, late, learned, gated) and that fusion's options, which the
@@ -185,7 +185,7 @@ class SequenceEncoderConfig:
 
 @dataclass
 class SegmentModelConfig:
-    """A segmentation model (`mmnet.segment`): the paper's classical HMMs or a neural encoder with a head.
+    """A segmentation model (`mmnet.tasks.segment`): the paper's classical HMMs or a neural encoder + head.
 
     ``kind``: ``hmm`` (classical, trained by Baum-Welch) or ``neural`` (trained by gradient descent with
     Lightning). ``modalities``: ``audio``, ``pose`` or both; ``fusion``: ``early`` (features
@@ -384,8 +384,8 @@ class EvaluateConfig:
 SCHEMAS: dict[str, type] = {
     "train_schema": TrainConfig,
     "evaluate_schema": EvaluateConfig,
-    "exploration_schema": DataConfig,
-    "classifier_schema": ModelConfig,
+    "exploration_schema": ExplorationDataConfig,
+    "classifier_schema": ClassifierModelConfig,
     "cereal_schema": CerealDataConfig,
     "segmenter_schema": SegmentModelConfig,
     "bottles_schema": BottleDataConfig,

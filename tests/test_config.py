@@ -22,7 +22,7 @@ import mmnet.config as schemas
 CONF = Path(__file__).resolve().parents[1] / "conf"
 
 FAMILY_SCHEMAS = {
-    "categorize": (schemas.DataConfig, schemas.ModelConfig),
+    "categorize": (schemas.ExplorationDataConfig, schemas.ClassifierModelConfig),
     "segment": (schemas.CerealDataConfig, schemas.SegmentModelConfig),
     "contents": (schemas.BottleDataConfig, schemas.ContentsModelConfig),
 }
@@ -47,8 +47,8 @@ GROUP_FAMILY = {"action": "contents"}
 """The family to compose a group's options with where the default (categorize) does not use it."""
 
 UNTYPED = {"model.fusion"}
-"""Nodes that are untyped by design: `ModelConfig.fusion` is ``Any``, each fusion's options differ and
-`mmnet.models.classifier.build_classifier` checks them by the fusion's name."""
+"""Nodes that are untyped by design: `ClassifierModelConfig.fusion` is ``Any``, each fusion's options
+differ and `mmnet.models.classifier.build_classifier` checks them by the fusion's name."""
 
 
 def _options(group: str, conf: Path = CONF) -> list[str]:

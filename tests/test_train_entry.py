@@ -5,24 +5,16 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from hydra.errors import ConfigCompositionException
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 import mmnet.config  # noqa: F401
 from mmnet.run import train
+from tests.configs import CONF, compose_train
 from tests.data.cy101.fixtures import TINY
-
-CONF = str(Path(__file__).resolve().parents[1] / "conf")
-
-
-def _cfg(overrides):
-    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
-        return compose(config_name="train", overrides=overrides)
 
 
 def _tiny_overrides(root, cache):
@@ -44,7 +36,7 @@ SMALL_MODEL = [
 
 
 def test_train_runs_the_folds_and_writes_every_output(tiny_root, tmp_path):
-    cfg = _cfg(
+    cfg = compose_train(
         [*_tiny_overrides(tiny_root, tmp_path / "cache"), *SMALL_MODEL, "behavior=hold", "cv.folds=[0,1]"]
     )
     results = train(cfg, tmp_path / "run")
@@ -76,8 +68,8 @@ def test_same_seed_same_results(tiny_root, tmp_path):
         "behavior=hold",
         "cv.folds=[0]",
     ]
-    first = train(_cfg(overrides), tmp_path / "a")
-    second = train(_cfg(overrides), tmp_path / "b")
+    first = train(compose_train(overrides), tmp_path / "a")
+    second = train(compose_train(overrides), tmp_path / "b")
     assert first == second
     a = torch.load(tmp_path / "a" / "fold0" / "predictions.pt", weights_only=False)["probs"]
     b = torch.load(tmp_path / "b" / "fold0" / "predictions.pt", weights_only=False)["probs"]
@@ -92,12 +84,12 @@ def test_rerun_skips_finished_folds_and_resumes_the_interrupted_one(tiny_root, t
         "cv.folds=[0,1]",
     ]
     run = tmp_path / "run"
-    train(_cfg(overrides), run)
+    train(compose_train(overrides), run)
     finished = (run / "fold0" / "metrics.json").stat().st_mtime_ns
     # fold 1 was killed after its last checkpoint (epoch 2) and before testing
     (run / "fold1" / "metrics.json").unlink()
     (run / "fold1" / "predictions.pt").unlink()
-    results = train(_cfg([*overrides, "trainer.max_epochs=3"]), run)
+    results = train(compose_train([*overrides, "trainer.max_epochs=3"]), run)
     assert (run / "fold0" / "metrics.json").stat().st_mtime_ns == finished
     last = torch.load(run / "fold1" / "checkpoints" / "last.ckpt", weights_only=False)
     assert last["epoch"] == 3  # three epochs done: the third continued from the second
@@ -107,7 +99,7 @@ def test_rerun_skips_finished_folds_and_resumes_the_interrupted_one(tiny_root, t
 
 def test_train_generates_missing_synthetic_data(tmp_path):
     root = tmp_path / "fresh"
-    cfg = _cfg(
+    cfg = compose_train(
         [
             *_tiny_overrides(root, tmp_path / "cache"),
             *SMALL_MODEL,
@@ -126,12 +118,12 @@ def test_train_generates_missing_synthetic_data(tmp_path):
 def test_unknown_fold_is_an_error(tiny_root, tmp_path):
     overrides = [*_tiny_overrides(tiny_root, tmp_path / "cache"), "behavior=hold"]
     with pytest.raises(ValueError, match="folds \\[7\\] do not exist"):
-        train(_cfg([*overrides, "cv.folds=[7]"]), tmp_path / "run")
+        train(compose_train([*overrides, "cv.folds=[7]"]), tmp_path / "run")
 
 
 def test_misspelt_key_fails_naming_it():
     with pytest.raises(ConfigCompositionException) as error:
-        _cfg(["data.roott=/x"])
+        compose_train(["data.roott=/x"])
     assert "roott" in str(error.value.__cause__ or error.value)
 
 
@@ -139,14 +131,14 @@ def test_every_behavior_config_matches_the_behavior_table():
     from mmnet.data.cy101.behaviors import BEHAVIORS
 
     for name, b in BEHAVIORS.items():
-        cfg = _cfg([f"behavior={name}"])
+        cfg = compose_train([f"behavior={name}"])
         assert (cfg.behavior.name, cfg.behavior.folder) == (b.name, b.folder)
 
 
 def test_help_lists_the_groups():
     out = subprocess.run(
         [sys.executable, "train.py", "--help"],
-        cwd=Path(CONF).parent,
+        cwd=CONF.parent,
         capture_output=True,
         text=True,
         check=True,
@@ -156,7 +148,7 @@ def test_help_lists_the_groups():
     # the choices of data: and model: are their YAMLs only; the schemas are stored outside the groups
     choices = dict(line.split(": ", 1) for line in out.splitlines() if line.startswith(("data: ", "model: ")))
     for group in ("data", "model"):
-        assert choices[group].split(", ") == sorted(p.stem for p in (Path(CONF) / group).glob("*.yaml"))
+        assert choices[group].split(", ") == sorted(p.stem for p in (CONF / group).glob("*.yaml"))
         assert "schema" not in choices[group]
 
 
@@ -168,18 +160,18 @@ def test_models_follow_the_modalities_a_behavior_records(tiny_root, tmp_path):
         "cv.folds=[0]",
         "trainer.max_epochs=1",
     ]
-    assert train(_cfg([*overrides, "model=audio"]), tmp_path / "audio") == {}
+    assert train(compose_train([*overrides, "model=audio"]), tmp_path / "audio") == {}
     assert (tmp_path / "audio" / "not_applicable.json").is_file()
     assert not (tmp_path / "audio" / "results.json").exists()
-    fusion = train(_cfg([*overrides, "model=fusion"]), tmp_path / "fusion")  # look: vision only
+    fusion = train(compose_train([*overrides, "model=fusion"]), tmp_path / "fusion")  # look: vision only
     assert [f["fold"] for f in fusion["folds"]] == [0]
 
 
 def test_experiment_configs_compose():
-    paper = _cfg(["experiment=paper"])
+    paper = compose_train(["experiment=paper"])
     assert list(paper.model.vision.hidden_factors) == [6, 6, 6, 6]
     assert paper.optim.lr == 1e-4
-    smoke = _cfg(["experiment=smoke"])
+    smoke = compose_train(["experiment=smoke"])
     assert smoke.behavior.name == "hold" and list(smoke.cv.folds) == [0]
 
 
@@ -195,7 +187,7 @@ def test_ddp_on_cpu_with_two_processes(tiny_root, tmp_path):
     ]
     subprocess.run(
         [sys.executable, "train.py", *overrides],
-        cwd=Path(CONF).parent,
+        cwd=CONF.parent,
         check=True,
         capture_output=True,
         text=True,

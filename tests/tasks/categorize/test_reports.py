@@ -7,7 +7,8 @@ from omegaconf import OmegaConf
 
 from mmnet.evaluate import evaluate
 from mmnet.run import train
-from tests.test_train_entry import SMALL_MODEL, _cfg, _tiny_overrides
+from tests.configs import compose_train
+from tests.test_train_entry import SMALL_MODEL, _tiny_overrides
 
 nbformat = pytest.importorskip("nbformat")
 nbclient = pytest.importorskip("nbclient")
@@ -20,7 +21,7 @@ def tiny_run(tiny_root, tmp_path_factory):
     """fusion on hold, folds 0 and 1, with its config saved where Hydra would save it."""
     run = tmp_path_factory.mktemp("runs") / "fusion_hold"
     cache = tmp_path_factory.mktemp("cache")
-    cfg = _cfg([*_tiny_overrides(tiny_root, cache), *SMALL_MODEL, "behavior=hold", "cv.folds=[0,1]"])
+    cfg = compose_train([*_tiny_overrides(tiny_root, cache), *SMALL_MODEL, "behavior=hold", "cv.folds=[0,1]"])
     train(cfg, run)
     (run / ".hydra").mkdir()
     OmegaConf.save(cfg, run / ".hydra" / "config.yaml")

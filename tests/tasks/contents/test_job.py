@@ -3,34 +3,21 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 import mmnet.config  # noqa: F401
 from mmnet.evaluate import evaluate
 from mmnet.run import train
+from tests.configs import compose_train, on_existing_data
 
-CONF = str(Path(__file__).resolve().parents[3] / "conf")
 FAST = ["trainer.max_epochs=1", "progress=false"]
 
 
 def _cfg(root, cache, overrides):
-    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
-        return compose(
-            config_name="train",
-            overrides=[
-                "task=contents",
-                f"data.root={root}",
-                "data.generate=null",
-                f"cache_dir={cache}",
-                *FAST,
-            ]
-            + overrides,
-        )
+    return compose_train([*on_existing_data("contents", root, cache), *FAST, *overrides])
 
 
 @pytest.mark.parametrize(

@@ -4,12 +4,10 @@ the grammar, the saved models, and the classes it cannot train."""
 from __future__ import annotations
 
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 import mmnet.config  # noqa: F401
@@ -17,29 +15,23 @@ from mmnet.data.cereal.prepare import PreparedCereal, prepare_cereal
 from mmnet.data.cereal.views import FrameScalers, ViewSpec
 from mmnet.tasks.segment import hmm
 from mmnet.tasks.segment.grammar import cereal_grammar
+from tests.configs import compose_train, on_existing_data
 
-CONF = str(Path(__file__).resolve().parents[3] / "conf")
 AUDIO = ViewSpec(("audio",), audio_coefficients=5, pose="d", pair_specific=True)
 
 
 @pytest.fixture(scope="module")
 def cfg(cereal_runs_root, tmp_path_factory):
-    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
-        return compose(
-            config_name="train",
-            overrides=[
-                "task=segment",
-                f"data.root={cereal_runs_root}",
-                "data.generate=null",
-                f"cache_dir={tmp_path_factory.mktemp('cereal_cache')}",
-                "progress=false",
-                "cv.k=3",
-                "cv.folds=[0]",
-                "model.modalities=[audio]",
-                "model.fusion=early",
-                "model.hmm.iterations=2",
-            ],
-        )
+    return compose_train(
+        [
+            *on_existing_data("segment", cereal_runs_root, tmp_path_factory.mktemp("cereal_cache")),
+            "cv.k=3",
+            "cv.folds=[0]",
+            "model.modalities=[audio]",
+            "model.fusion=early",
+            "model.hmm.iterations=2",
+        ]
+    )
 
 
 @pytest.fixture(scope="module")

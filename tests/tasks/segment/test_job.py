@@ -4,12 +4,10 @@ resume, the grammar, fusion, the report."""
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 
@@ -18,8 +16,8 @@ from mmnet.data.cereal.layout import CLASSES
 from mmnet.evaluate import evaluate
 from mmnet.run import train
 from mmnet.tasks.segment.grammar import cereal_grammar
+from tests.configs import compose_train, on_existing_data
 
-CONF = str(Path(__file__).resolve().parents[3] / "conf")
 FAST_HMM = ["model.hmm.iterations=3"]
 FAST_NEURAL = [
     "trainer.max_epochs=1",
@@ -30,36 +28,18 @@ FAST_NEURAL = [
 
 
 def _cfg(root, cache, overrides):
-    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
-        return compose(
-            config_name="train",
-            overrides=[
-                "task=segment",
-                f"data.root={root}",
-                "data.generate=null",
-                f"cache_dir={cache}",
-                "progress=false",
-                "cv.k=3",
-                "cv.folds=[0]",
-                *overrides,
-            ],
-        )
+    return compose_train([*on_existing_data("segment", root, cache), "cv.k=3", "cv.folds=[0]", *overrides])
 
 
 def test_segment_task_composes_its_data_model_and_folds():
-    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
-        cfg = compose(config_name="train", overrides=["task=segment"])
-        assert (cfg.data.layout, cfg.model.name, cfg.cv.kind, cfg.task.label) == (
-            "cereal",
-            "hmm",
-            "group",
-            "a5_d",
-        )
-        assert compose(config_name="train", overrides=["task=segment", "model=ctc"]).model.head == "ctc"
-        assert compose(config_name="train").data.layout == "cy101"  # the default task is untouched
-        with pytest.raises(ConfigCompositionException) as error:
-            compose(config_name="train", overrides=["task=segment", "data.features.pos=d"])
-        assert "pos" in str(error.value.__cause__ or error.value)
+    cfg = compose_train(["task=segment"])
+    composed = (cfg.data.layout, cfg.model.name, cfg.cv.kind, cfg.task.label)
+    assert composed == ("cereal", "hmm", "group", "a5_d")
+    assert compose_train(["task=segment", "model=ctc"]).model.head == "ctc"
+    assert compose_train([]).data.layout == "cy101"  # the default task is untouched
+    with pytest.raises(ConfigCompositionException) as error:
+        compose_train(["task=segment", "data.features.pos=d"])
+    assert "pos" in str(error.value.__cause__ or error.value)
 
 
 def test_classical_hmm_run_writes_every_output_and_resumes(cereal_runs_root, tmp_path):
