@@ -38,6 +38,7 @@ class BaseDataConfig:
     name: str = MISSING
     layout: str = MISSING
     root: str = MISSING
+    synthetic: bool = False
     on_bad: str = "error"
     generate: Any = None
     features: Any = MISSING

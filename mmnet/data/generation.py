@@ -1,14 +1,22 @@
 """What the generators share: running their jobs (in worker processes or in this one, under a progress
-bar) and the lock that lets parallel sweep jobs generate a fresh root once."""
+bar), the lock that lets parallel sweep jobs generate a fresh root once, and the check that they write
+only into folders mmnet generated."""
 
 from __future__ import annotations
 
 import fcntl
+import logging
 import multiprocessing
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import TypeVar
+
+from omegaconf import DictConfig
+
+from mmnet.data.problems import DatasetError, Problem
+
+log = logging.getLogger(__name__)
 
 J = TypeVar("J")
 R = TypeVar("R")
@@ -49,10 +57,53 @@ def run_jobs(
                 bar.advance(task)
 
 
+def generates(data: DictConfig) -> bool:
+    """Whether a run generates its data when absent: only a synthetic data config does (``synthetic: true``,
+    with ``generate`` settings). ``generate`` settings on a real dataset, such as an experiment's, are
+    ignored with a warning: ``data=cy101`` never generates. (Configs saved before ``synthetic`` existed
+    count as synthetic when they have ``generate`` settings.)"""
+    synthetic = data.get("synthetic")
+    if synthetic is None or synthetic:
+        return data.generate is not None
+    if data.generate is not None:
+        log.warning(
+            "data=%s is real data (data.synthetic=false): data.generate is ignored, nothing generated in %s",
+            data.name,
+            data.root,
+        )
+    return False
+
+
+def check_ours(root: Path, marker: str) -> None:
+    """Refuse to write a synthetic dataset into a folder mmnet did not generate.
+
+    mmnet generates only into an absent or empty folder, or one holding ``marker``: the manifest that each
+    generator writes before any recording. Real recordings are never written over.
+
+    Raises:
+        DatasetError: naming ``root`` when it is a file, or a folder with other content and no ``marker``.
+    """
+    root = Path(root)
+    if root.exists() and not root.is_dir():
+        raise DatasetError([Problem(str(root), root, "a folder to generate synthetic data into")])
+    if root.is_dir() and any(root.iterdir()) and not (root / marker).is_file():
+        expected = (
+            f"an empty folder, or one that mmnet generated (it holds a {marker}): this folder holds other "
+            "files, and mmnet never writes into a dataset it did not generate"
+        )
+        raise DatasetError(
+            [Problem(str(root), root, expected)],
+            hint="For real data pick its data config (data=cy101, data=cereal, data=bottles), which never "
+            "generates; for synthetic data point data.root (or --out) at a new folder.",
+        )
+
+
 @contextmanager
 def generation_lock(root: Path) -> Iterator[None]:
-    """Hold ``root/.synth.lock`` exclusively: of parallel jobs on a fresh root, one generates, others wait."""
-    with (root / ".synth.lock").open("w") as lock:
+    """Hold ``.<root name>.synth.lock`` beside ``root`` exclusively: of parallel jobs on a fresh root, one
+    generates, the others wait. The lock lives outside the dataset, so nothing but data is left in it."""
+    root = Path(root)
+    with (root.parent / f".{root.name}.synth.lock").open("w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         try:
             yield

@@ -19,6 +19,7 @@ from rich.progress import track
 from mmnet.data.bottles.features import VGGISH_MELS, BottleMFCCSettings, bottle_mfcc, log_mel_patches
 from mmnet.data.bottles.layout import BottleClip, find_clips, read_clip, validate
 from mmnet.data.bottles.protocol import ClipTable
+from mmnet.data.generation import generates
 from mmnet.data.problems import Problem
 from mmnet.files import digest, fingerprint, save_npz
 
@@ -63,7 +64,7 @@ def prepare_bottles(cfg: DictConfig) -> PreparedBottles:
     """Generate (synthetic data), read, validate and featurise the configured bottle dataset."""
     if cfg.data.layout != "bottles":
         raise ValueError(f"task=contents reads the bottles layout, but data.layout={cfg.data.layout!r}")
-    if cfg.data.generate is not None:
+    if generates(cfg.data):
         _ensure_synthetic(cfg)
     root = Path(cfg.data.root)
     clips, problems = validate(find_clips(root), on_bad=cfg.data.on_bad)

@@ -13,6 +13,7 @@ from rich.progress import track
 from mmnet.data.cereal.features import CerealFeatureCache, RecordingFeatures, label_counts
 from mmnet.data.cereal.htk_mfcc import HTKMFCCSettings
 from mmnet.data.cereal.layout import CLASSES, GARBAGE, find_recordings, validate
+from mmnet.data.generation import generates
 from mmnet.data.problems import Problem
 from mmnet.data.splits import Fold, group_folds, random_splits, select_folds
 
@@ -59,7 +60,7 @@ def prepare_cereal(cfg: DictConfig) -> PreparedCereal:
     """Generate (synthetic data), read, validate, featurise and fold the configured cereal dataset."""
     if cfg.data.layout != "cereal":
         raise ValueError(f"task=segment reads the cereal layout, but data.layout={cfg.data.layout!r}")
-    if cfg.data.generate is not None:
+    if generates(cfg.data):
         _ensure_synthetic(cfg)
     root = Path(cfg.data.root)
     found = find_recordings(root)

@@ -14,6 +14,7 @@ from mmnet.data.cy101.features import ExplorationFeatures
 from mmnet.data.cy101.featureset import FeatureSet
 from mmnet.data.cy101.layout import Index, read_cy101
 from mmnet.data.cy101.synth.generate import ExploreSettings, generate, generated_behaviors
+from mmnet.data.generation import generates
 from mmnet.data.splits import Fold, group_folds, object_folds, select_folds
 
 log = logging.getLogger(__name__)
@@ -57,7 +58,7 @@ def prepare_data(cfg: DictConfig) -> PreparedData:
     if cfg.data.layout != "cy101":
         raise ValueError(f"data.layout={cfg.data.layout!r}: only 'cy101' exists so far")
     b = _behavior(cfg)
-    if cfg.data.generate is not None:
+    if generates(cfg.data):
         _ensure_synthetic(cfg, b)
     index = read_cy101(cfg.data.root, [b], on_bad=cfg.data.on_bad)
     settings = ExplorationFeatures(**OmegaConf.to_container(cfg.data.features))

@@ -109,7 +109,7 @@ def test_rerun_skips_complete_clips_and_refuses_other_settings(bottles_root, tmp
     foreign = tmp_path / "real"
     foreign.mkdir()
     (foreign / MANIFEST).write_text("file,content,fill,action,trial\n")
-    with pytest.raises(ValueError, match="did not write"):
+    with pytest.raises(ValueError, match="did not generate"):
         generate(foreign, TINY, progress=False)
     with pytest.raises(ValueError, match=">= 1"):
         BottleSettings(trials=0).clips()

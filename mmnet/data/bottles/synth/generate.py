@@ -55,8 +55,8 @@ from mmnet.data.bottles.layout import (
     find_clips,
 )
 from mmnet.data.bottles.synth.sound import render_clip
-from mmnet.data.generation import generation_lock, run_jobs
-from mmnet.files import write_text
+from mmnet.data.generation import check_ours, generation_lock, run_jobs
+from mmnet.files import write_json, write_text
 
 GENERATOR_VERSION = 1
 SETTINGS_FILE = "synth_settings.json"
@@ -169,21 +169,21 @@ def generate(
 
     Raises:
         ValueError: when ``root`` holds data generated with other settings, or for bad settings.
+        DatasetError: when ``root`` holds files mmnet did not generate (`mmnet.data.generation.check_ours`).
     """
     root = Path(root)
     clips = settings.clips()
+    check_ours(root, SETTINGS_FILE)
     made = _made_with(root)
     if made is not None and made != json.loads(json.dumps(_settings_json(settings))):
         raise ValueError(
             f"{root} holds synthetic data made with other settings ({made.get('generator')} "
             f"{made.get('settings')}); choose another --out or delete it"
         )
-    if made is None and (root / MANIFEST).exists():
-        raise ValueError(f"{root} holds a {MANIFEST} this generator did not write; choose another --out")
     root.mkdir(parents=True, exist_ok=True)
+    write_json(root / SETTINGS_FILE, _settings_json(settings))  # the mark of a folder mmnet generates into
     with generation_lock(root):
         done = generated_files(root, settings)
-        (root / SETTINGS_FILE).write_text(json.dumps(_settings_json(settings), indent=2))
         jobs = [_Job(str(root), settings.seed, clip) for clip in clips if clip_file(*clip) not in done]
         written, saved = [], time.monotonic()
         for file in run_jobs(

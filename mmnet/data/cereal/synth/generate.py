@@ -38,7 +38,7 @@ from mmnet.data.cereal.synth.events import RATE_HZ
 from mmnet.data.cereal.synth.scene import INSTANCES, Camera, draw_camera, scene_object, subject_style
 from mmnet.data.cereal.synth.script import Performance, perform
 from mmnet.data.cereal.synth.sound import array_audio
-from mmnet.data.generation import generation_lock, run_jobs
+from mmnet.data.generation import check_ours, generation_lock, run_jobs
 from mmnet.files import write_json
 
 GENERATOR_VERSION = 1
@@ -260,8 +260,10 @@ def generate(
 
     Raises:
         ValueError: when ``root`` holds data generated with other settings.
+        DatasetError: when ``root`` holds files mmnet did not generate (`mmnet.data.generation.check_ours`).
     """
     root = Path(root)
+    check_ours(root, MANIFEST)
     manifest = _read_manifest(root)
     empty = manifest is not None and manifest.get("generator") == "cereal" and not manifest.get("recordings")
     if manifest is not None and not empty and not _made_with(manifest, settings):
@@ -270,6 +272,8 @@ def generate(
             f"{manifest.get('settings')}); choose another --out or delete it"
         )
     root.mkdir(parents=True, exist_ok=True)
+    if manifest is None:  # the mark of a folder mmnet generates into, before any recording
+        _write_manifest(root, settings, {})
     with generation_lock(root):
         done = generated_recordings(root, settings)
         jobs = [

@@ -26,7 +26,7 @@ from mmnet.data.cy101.synth.objects import PROTOTYPES, ObjectProps, draw_object
 from mmnet.data.cy101.synth.render import behavior_frames
 from mmnet.data.cy101.synth.sound import AUDIO_RATE_HZ, behavior_audio
 from mmnet.data.cy101.synth.torque import behavior_torques
-from mmnet.data.generation import generation_lock, run_jobs
+from mmnet.data.generation import check_ours, generation_lock, run_jobs
 from mmnet.files import write_json
 
 GENERATOR_VERSION = 1
@@ -195,12 +195,14 @@ def generate(
 
     Raises:
         ValueError: when ``root`` holds data generated with other settings.
+        DatasetError: when ``root`` holds files mmnet did not generate (`mmnet.data.generation.check_ours`).
 
     Returns:
         Seconds taken per generated behavior.
     """
     root = Path(root)
     behaviors = list(BEHAVIORS.values()) if behaviors is None else behaviors
+    check_ours(root, MANIFEST)
     manifest = _read_manifest(root)
     if manifest is not None and not generated_behaviors(root, settings) and manifest["behaviors"]:
         raise ValueError(
@@ -208,6 +210,8 @@ def generate(
             "choose another --out or delete it"
         )
     root.mkdir(parents=True, exist_ok=True)
+    if manifest is None:  # the mark of a folder mmnet generates into, before any recording
+        _write_manifest(root, settings, [])
     objects = ["no_object", *settings.objects()]
     parts = _vision_parts(objects)
     timings = {}
