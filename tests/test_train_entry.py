@@ -92,7 +92,7 @@ def test_rerun_skips_finished_folds_and_resumes_the_interrupted_one(tiny_root, t
     results = train(compose_train([*overrides, "trainer.max_epochs=3"]), run)
     assert (run / "fold0" / "metrics.json").stat().st_mtime_ns == finished
     last = torch.load(run / "fold1" / "checkpoints" / "last.ckpt", weights_only=False)
-    assert last["epoch"] == 3  # three epochs done: the third continued from the second
+    assert last["epoch"] == 2  # written at the end of the third epoch (0-based), continued from the second
     assert last["global_step"] == 3 * 2  # 9 training rows in batches of 5: 2 steps an epoch
     assert [f["fold"] for f in results["folds"]] == [0, 1]
 

@@ -3,7 +3,9 @@
 Subclasses build the three datasets (fitting their `~mmnet.data.normalize.Standardizer` on the training
 part only) and publish a `~mmnet.spec.Spec`; the loaders are built here, the same way for every
 dataset: batch size, worker processes seeded from the fold's seed, pinned memory, and a training order
-drawn from the fold's seed, so the same seed gives the same batches.
+drawn from the fold's seed, so the same seed gives the same batches. The training order's generator
+advances from epoch to epoch; its state is part of every checkpoint (`state_dict`), so that a fit resumed
+from one draws the order the uninterrupted fit would have drawn.
 """
 
 from __future__ import annotations
@@ -63,6 +65,8 @@ class FoldDataModule(lightning.LightningDataModule):
         )
         self.collate = collate
         self.datasets: dict[str, Dataset] = {}
+        self._train_order: torch.Generator | None = None
+        self._restored_order: torch.Tensor | None = None
 
     def build_splits(self) -> dict[str, Dataset]:
         """The ``train``, ``val`` and ``test`` datasets of the fold."""
@@ -90,6 +94,12 @@ class FoldDataModule(lightning.LightningDataModule):
         if split not in SPLITS:
             raise ValueError(f"split {split!r}: expected one of {SPLITS}")
         self.setup()
+        generator = torch.Generator().manual_seed(self.seed)
+        if split == "train":
+            if self._restored_order is not None:
+                generator.set_state(self._restored_order)
+                self._restored_order = None
+            self._train_order = generator
         return DataLoader(
             self.datasets[split],
             batch_size=self.batch_size,
@@ -98,6 +108,15 @@ class FoldDataModule(lightning.LightningDataModule):
             num_workers=self.num_workers,
             pin_memory=self.pin_memory,
             worker_init_fn=seed_worker,
-            generator=torch.Generator().manual_seed(self.seed),
+            generator=generator,
             persistent_workers=self.num_workers > 0,
         )
+
+    def state_dict(self) -> dict:
+        """The training order's generator state, once training has drawn from it (checkpointed)."""
+        return {"train_order": self._train_order.get_state()} if self._train_order is not None else {}
+
+    def load_state_dict(self, state_dict: dict) -> None:
+        """Restore the training order's generator (before the training loader is built, as Lightning does
+        when it resumes a fit)."""
+        self._restored_order = state_dict.get("train_order")

@@ -5,20 +5,25 @@ A family supplies a `FamilyJob`: how to prepare its data, which folds there are,
 does the rest the same way for all: a fold whose ``fold<k>/metrics.json`` exists is reused when the
 same command runs again on the same output folder, a fold interrupted mid-training resumes from its
 ``last.ckpt`` (`fit_and_select`), every file is written atomically, and ``results.json`` holds per-fold
-values with mean ± std over folds (`summarize`).
+values with mean ± std over folds (`summarize`). A resumed fit continues exactly where the killed one
+was: ``last.ckpt`` is written every epoch and holds the random states and the training order's generator,
+so a killed and rerun command writes the same ``predictions.pt``, ``metrics.json`` and ``results.json`` as
+one that ran through.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import random
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Protocol
 
 import lightning
 import numpy as np
-from lightning.pytorch.callbacks import EarlyStopping, ModelCheckpoint, RichProgressBar
+import torch
+from lightning.pytorch.callbacks import Callback, EarlyStopping, ModelCheckpoint, RichProgressBar
 from lightning.pytorch.loggers import TensorBoardLogger
 from omegaconf import DictConfig, OmegaConf
 from rich.console import Console
@@ -99,18 +104,42 @@ def model_options(cfg: DictConfig) -> dict:
     return {k: v for k, v in OmegaConf.to_container(cfg.model, resolve=True).items() if k != "name"}
 
 
+class RandomStates(Callback):
+    """Saves the global random states (Python, numpy, torch, CUDA) in every checkpoint and restores them
+    when a fit resumes, so dropout and augmentations draw what the uninterrupted fit would have drawn.
+    States are stored as tensors and lists, which checkpoints load with ``weights_only``."""
+
+    def state_dict(self) -> dict:
+        version, internal, gauss = random.getstate()
+        kind, keys, pos, has_gauss, cached = np.random.get_state()  # noqa: NPY002 (the legacy global RNG)
+        state = {
+            "python": [version, list(internal), gauss],
+            "numpy": [kind, torch.from_numpy(keys.astype(np.int64)), pos, has_gauss, cached],
+            "torch": torch.get_rng_state(),
+        }
+        if torch.cuda.is_available():
+            state["cuda"] = torch.cuda.get_rng_state_all()
+        return state
+
+    def load_state_dict(self, state_dict: dict) -> None:
+        version, internal, gauss = state_dict["python"]
+        random.setstate((version, tuple(internal), gauss))
+        kind, keys, pos, has_gauss, cached = state_dict["numpy"]
+        np.random.set_state((kind, keys.numpy().astype(np.uint32), pos, has_gauss, cached))  # noqa: NPY002
+        torch.set_rng_state(state_dict["torch"])
+        if "cuda" in state_dict and torch.cuda.is_available():
+            torch.cuda.set_rng_state_all(state_dict["cuda"])
+
+
 def make_trainer(cfg: DictConfig, fold_dir: Path, monitor: str, mode: str) -> lightning.Trainer:
-    """The fold's Lightning trainer: best (by ``monitor``) and last checkpoints, TensorBoard logs."""
+    """The fold's Lightning trainer: ``best.ckpt`` (by ``monitor``), ``last.ckpt`` (every epoch, whatever
+    the validation did: what a killed fit resumes from), the random states in both, TensorBoard logs."""
     t = cfg.trainer
+    checkpoints = fold_dir / "checkpoints"
     callbacks = [
-        ModelCheckpoint(
-            dirpath=fold_dir / "checkpoints",
-            filename="best",
-            monitor=monitor,
-            mode=mode,
-            save_last=True,
-            auto_insert_metric_name=False,
-        )
+        RandomStates(),
+        ModelCheckpoint(dirpath=checkpoints, filename="best", monitor=monitor, mode=mode),
+        ModelCheckpoint(dirpath=checkpoints, filename="last", enable_version_counter=False),
     ]
     if cfg.callbacks.early_stopping.enabled:
         callbacks.append(
