@@ -125,7 +125,7 @@ def test_a_killed_run_resumes_to_the_same_outputs(setup, point):
     resumed = _outputs(run_dir)
     assert resumed.keys() == reference.keys()
     different = [name for name in reference if not _same(resumed[name], reference[name])]
-    assert not different, f"resumed after a kill {point}, these differ from the uninterrupted run: {different}"
+    assert not different, f"resumed after a kill {point}, these differ from an uninterrupted run: {different}"
 
 
 def test_last_checkpoint_is_the_last_epoch_even_when_validation_stops_improving(tiny_root, tmp_path):
