@@ -85,14 +85,17 @@ def object_folds(objects: Sequence[str], categories: Sequence[str], k: int = 5) 
     Args:
         objects: ``[N]`` object name of each recording (``ball_base``); objects repeat across executions.
         categories: ``[N]`` category of each recording (``ball``).
-        k: the number of folds, which must equal the number of objects in every category.
+        k: the number of folds: the number of objects of a complete category.
 
     Returns:
-        ``k`` folds; fold ``i`` tests the ``i``-th object (alphabetical) of every category.
+        ``k`` folds; fold ``i`` tests the ``i``-th object (alphabetical) of every category and validates
+        on its ``(i + 1) mod k``-th. A category with fewer than ``k`` objects (its only recordings skipped
+        as bad input, say) fills the first slots: it is tested in fewer folds (see `short_categories`).
 
     Raises:
         ValueError: when the columns differ in length, ``k < 3``, an object is listed under two categories,
-            or a category does not have exactly ``k`` objects (the message names the category).
+            or a category has more than ``k`` objects or fewer than 3 (one to test, one to validate, one to
+            train on; the message names the category).
     """
     if len(objects) != len(categories):
         raise ValueError(f"objects has {len(objects)} rows but categories has {len(categories)}")
@@ -113,16 +116,26 @@ def object_folds(objects: Sequence[str], categories: Sequence[str], k: int = 5) 
     for obj, cat in sorted(category_of.items()):
         members.setdefault(cat, []).append(obj)
     for cat, objs in sorted(members.items()):
-        if len(objs) != k:
+        if not 3 <= len(objs) <= k:
             raise ValueError(
-                f"category {cat!r} has {len(objs)} objects {objs}, expected {k}: object-based "
+                f"category {cat!r} has {len(objs)} objects {objs}, expected {k} (at least 3): object-based "
                 f"{k}-fold cross-validation holds out one object of every category per fold"
             )
     ordered = [members[cat] for cat in sorted(members)]
-    return [
-        _fold(i, objects, [objs[i] for objs in ordered], [objs[(i + 1) % k] for objs in ordered])
-        for i in range(k)
-    ]
+
+    def slot(i: int) -> list[str]:
+        return [objs[i % k] for objs in ordered if i % k < len(objs)]
+
+    return [_fold(i, objects, slot(i), slot(i + 1)) for i in range(k)]
+
+
+def short_categories(categories: Sequence[str], objects: Sequence[str], k: int) -> dict[str, int]:
+    """Categories with fewer than ``k`` distinct objects, and how many they have: `object_folds` tests
+    them in that many folds only."""
+    members: dict[str, set[str]] = {}
+    for obj, cat in zip(objects, categories, strict=True):
+        members.setdefault(cat, set()).add(obj)
+    return {cat: len(objs) for cat, objs in sorted(members.items()) if len(objs) < k}
 
 
 def group_folds(groups: Sequence[str], k: int) -> list[Fold]:

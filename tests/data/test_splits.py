@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mmnet.data.splits import Fold, group_folds, object_folds, random_splits
+from mmnet.data.splits import Fold, group_folds, object_folds, random_splits, short_categories
 
 CY101_OBJECTS = (Path(__file__).parent / "cy101" / "cy101_objects.txt").read_text().split()
 EXECUTIONS = 5
@@ -123,13 +123,38 @@ def test_rows_follow_objects_and_are_disjoint(rows, folds):
         assert not set(objects[fold.val]) & (set(objects[fold.test]) | set(objects[fold.train]))
 
 
-def test_category_with_wrong_object_count_is_named(rows):
+def test_a_category_with_an_object_fewer_is_tested_in_fewer_folds(rows):
     objects, categories = rows
     keep = [i for i, o in enumerate(objects) if o != "tin_tea"]
-    with pytest.raises(ValueError, match=r"category 'tin' has 4 objects.*expected 5"):
-        object_folds([objects[i] for i in keep], [categories[i] for i in keep])
+    objects, categories = [objects[i] for i in keep], [categories[i] for i in keep]
+    full = object_folds(*rows)
+    folds = object_folds(objects, categories)
+    tins = sorted({o for o in objects if o.startswith("tin_")})
+    assert len(tins) == 4
+    for fold, reference in zip(folds, full, strict=True):
+        # every other category keeps the published folds
+        assert {o for o in fold.test_groups if not o.startswith("tin_")} == {
+            o for o in reference.test_groups if not o.startswith("tin_")
+        }
+        assert set(objects[i] for i in fold.test) == set(fold.test_groups)
+    tested = [[o for o in f.test_groups if o.startswith("tin_")] for f in folds]
+    assert tested == [[t] for t in tins] + [[]]  # the fifth fold tests no tin
+    validated = [[o for o in f.val_groups if o.startswith("tin_")] for f in folds]
+    assert validated == [[t] for t in tins[1:]] + [[], [tins[0]]]
+    assert short_categories(categories, objects, 5) == {"tin": 4}
+
+
+def test_category_with_wrong_object_count_is_named(rows):
+    objects, categories = rows
     with pytest.raises(ValueError, match=r"category 'ball' has 5 objects.*expected 4"):
         object_folds(objects, categories, k=4)
+    two = [
+        i for i, o in enumerate(objects) if not (o.startswith("tin_") and o not in ("tin_tea", "tin_snowman"))
+    ]
+    names = [objects[i] for i in two]
+    assert sorted({o for o in names if o.startswith("tin_")}) == ["tin_snowman", "tin_tea"]
+    with pytest.raises(ValueError, match=r"category 'tin' has 2 objects.*at least 3"):
+        object_folds(names, [categories[i] for i in two])
 
 
 def test_bad_object_fold_arguments(rows):

@@ -15,7 +15,7 @@ from mmnet.data.cy101.featureset import FeatureSet
 from mmnet.data.cy101.layout import Index, read_cy101
 from mmnet.data.cy101.synth.generate import ExploreSettings, generate, generated_behaviors
 from mmnet.data.generation import generates
-from mmnet.data.splits import Fold, group_folds, object_folds, select_folds
+from mmnet.data.splits import Fold, group_folds, object_folds, select_folds, short_categories
 
 log = logging.getLogger(__name__)
 
@@ -53,8 +53,13 @@ def _ensure_synthetic(cfg: DictConfig, b: Behavior) -> None:
             log.info("generated %s in %.1f s", name, seconds)
 
 
-def prepare_data(cfg: DictConfig) -> PreparedData:
-    """Generate (synthetic data, when absent), index, validate, cache and fold the configured behavior."""
+def load_features(cfg: DictConfig) -> tuple[Behavior, Index, FeatureSet]:
+    """Generate (synthetic data, when absent), index, validate and cache the configured behavior.
+
+    Returns:
+        the behavior, the index of its recordings, and their features (``features.meta["skipped"]`` lists
+        the recordings left out as bad input).
+    """
     if cfg.data.layout != "cy101":
         raise ValueError(f"data.layout={cfg.data.layout!r}: only 'cy101' exists so far")
     b = _behavior(cfg)
@@ -63,17 +68,29 @@ def prepare_data(cfg: DictConfig) -> PreparedData:
     index = read_cy101(cfg.data.root, [b], on_bad=cfg.data.on_bad)
     settings = ExplorationFeatures(**OmegaConf.to_container(cfg.data.features))
     cache = FeatureCache(cfg.cache_dir, workers=cfg.workers or None, progress=cfg.progress)
-    features = cache.load(cfg.data.name, b, settings, index, on_bad=cfg.data.on_bad)
+    return b, index, cache.load(cfg.data.name, b, settings, index, on_bad=cfg.data.on_bad)
+
+
+def fold_features(cfg: DictConfig, features: FeatureSet) -> list[Fold]:
+    """The folds ``cfg.cv`` asks for over the recordings of ``features``: object-based or by group."""
     if cfg.cv.kind == "object":
         folds = object_folds(features.objects, features.categories, cfg.cv.k)
     elif cfg.cv.kind == "group":
         folds = group_folds(features.objects, cfg.cv.k)
     else:
         raise ValueError(f"cv.kind={cfg.cv.kind!r}: expected 'object' or 'group'")
-    return PreparedData(b, index, features, select_folds(folds, cfg.cv.folds))
+    return select_folds(folds, cfg.cv.folds)
 
 
-def summary(data: PreparedData) -> dict:
+def prepare_data(cfg: DictConfig) -> PreparedData:
+    """Generate (synthetic data, when absent), index, validate, cache and fold the configured behavior."""
+    b, index, features = load_features(cfg)
+    return PreparedData(b, index, features, fold_features(cfg, features))
+
+
+def summary(data: PreparedData, k: int | None = None) -> dict:
+    """What ``data_summary.json`` records of a categorization run's data; ``short_categories`` lists the
+    categories with fewer than ``k`` objects (object-based folds test them in fewer folds)."""
     f = data.features
     return {
         "behavior": data.behavior.name,
@@ -95,5 +112,6 @@ def summary(data: PreparedData) -> dict:
             }
             for fold in data.folds
         ],
+        "short_categories": short_categories(f.categories, f.objects, k) if k else {},
         "skipped": f.meta.get("skipped", []),
     }

@@ -24,7 +24,7 @@ from torchmetrics.functional.classification import (
 )
 
 from mmnet.data.cy101.datamodule import ExplorationDataModule
-from mmnet.data.cy101.prepare import PreparedData, prepare_data, summary
+from mmnet.data.cy101.prepare import PreparedData, fold_features, load_features, summary
 from mmnet.files import save_torch, write_json
 from mmnet.report.plots import confusion_figure
 from mmnet.tasks.categorize.task import CategorizeTask
@@ -50,6 +50,8 @@ def _print_summary(info: dict) -> None:
             f"fold {fold['fold']}: train {fold['train']}, val {fold['val']}, test {fold['test']} "
             f"(tests {', '.join(fold['test_objects'][:3])}, ...)"
         )
+    for category, n in info["short_categories"].items():
+        console.print(f"[yellow]{category} has {n} objects left: it is tested in {n} fold(s) only[/yellow]")
     if info["skipped"]:
         console.print(f"[yellow]{len(info['skipped'])} recording(s) skipped:[/yellow]")
         for p in info["skipped"]:
@@ -118,11 +120,12 @@ class CategorizeJob:
 
     def prepare(self, run_dir: Path) -> list[int]:
         cfg = self.cfg
-        self.data = data = prepare_data(cfg)
-        info = summary(data)
+        b, index, features = load_features(cfg)
+        write_json(run_dir / "skipped.json", features.meta.get("skipped", []))  # before folding can fail
+        self.data = data = PreparedData(b, index, features, fold_features(cfg, features))
+        info = summary(data, cfg.cv.k if cfg.cv.kind == "object" else None)
         _print_summary(info)
         write_json(run_dir / "data_summary.json", info)
-        write_json(run_dir / "skipped.json", info["skipped"])
         self.modalities = [m for m in cfg.model.modalities if m in data.features.arrays]
         if not self.modalities:  # e.g. the audio model on look: a sweep over all pairs goes on past it
             Console().print(
