@@ -5,11 +5,13 @@ from omegaconf import DictConfig
 
 import mmnet.config  # noqa: F401  (registers the schemas)
 from mmnet.evaluate import evaluate
+from mmnet.run import reported_errors
 
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="evaluate")
 def main(cfg: DictConfig) -> None:
-    evaluate(cfg)
+    with reported_errors():
+        evaluate(cfg)
 
 
 if __name__ == "__main__":

@@ -5,12 +5,13 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 import mmnet.config  # noqa: F401  (registers the schemas)
-from mmnet.run import train
+from mmnet.run import reported_errors, train
 
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="train")
 def main(cfg: DictConfig) -> None:
-    train(cfg, HydraConfig.get().runtime.output_dir)
+    with reported_errors():
+        train(cfg, HydraConfig.get().runtime.output_dir)
 
 
 if __name__ == "__main__":

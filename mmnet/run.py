@@ -6,10 +6,15 @@ preparation and fold body to the one fold loop, `mmnet.tasks.folds.cross_validat
 
 from __future__ import annotations
 
+import os
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from omegaconf import DictConfig
 
+from mmnet.data.problems import DatasetError
 from mmnet.tasks.categorize.job import CategorizeJob
 from mmnet.tasks.contents.job import ContentsJob
 from mmnet.tasks.folds import cross_validate
@@ -30,3 +35,16 @@ def train(cfg: DictConfig, output_dir: Path | str | None = None) -> dict:
         raise ValueError(f"task.name={cfg.task.name!r}: expected one of {sorted(JOBS)}")
     run_dir = Path(output_dir) if output_dir is not None else Path(cfg.output_dir)
     return cross_validate(JOBS[cfg.task.name](cfg), run_dir)
+
+
+@contextmanager
+def reported_errors() -> Iterator[None]:
+    """Bad input ends an entry point with its message alone (every path and what was expected, and the
+    hint) and exit status 1, not a traceback; ``HYDRA_FULL_ERROR=1`` keeps the traceback."""
+    try:
+        yield
+    except (DatasetError, FileNotFoundError) as error:
+        if os.environ.get("HYDRA_FULL_ERROR") == "1":
+            raise
+        print(f"Error: {error}", file=sys.stderr)
+        raise SystemExit(1) from None

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 
@@ -196,3 +197,23 @@ def test_ddp_on_cpu_with_two_processes(tiny_root, tmp_path):
     results = json.loads((tmp_path / "run" / "results.json").read_text())
     assert [f["fold"] for f in results["folds"]] == [0]
     assert (tmp_path / "run" / "train_ddp_process_1.log").is_file()  # the second process ran
+
+
+def test_bad_input_ends_with_its_message_not_a_traceback(tmp_path):
+    (tmp_path / "notes").mkdir()
+    command = [
+        sys.executable,
+        "train.py",
+        "data=cy101",
+        f"data.root={tmp_path}",
+        f"hydra.run.dir={tmp_path / 'r'}",
+    ]
+    env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
+    done = subprocess.run(command, cwd=CONF.parent, capture_output=True, text=True, env=env)
+    assert done.returncode == 1
+    assert f"Error: {tmp_path}: not a CY101 root" in done.stderr
+    assert "Traceback" not in done.stderr
+    full = subprocess.run(
+        command, cwd=CONF.parent, capture_output=True, text=True, env=env | {"HYDRA_FULL_ERROR": "1"}
+    )
+    assert full.returncode == 1 and "Traceback" in full.stderr

@@ -282,7 +282,10 @@ def split_per_class(
     test_groups: set[Hashable] = set()
     for label, members in by_class.items():
         if len(members) < 2:
-            raise ValueError(f"labels: class {label!r} has a single group {members[0]!r}; it cannot be split")
+            raise ValueError(
+                f"labels: class {label!r} has a single group {members[0]!r}; it cannot be split "
+                "(every class needs at least 2 groups)"
+            )
         n_test = int(np.floor(len(members) * ratio[1] / (ratio[0] + ratio[1]) + 0.5))
         n_test = min(max(n_test, 1), len(members) - 1)
         test_groups.update(members[i] for i in rng.permutation(len(members))[:n_test])

@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import logging
 import random
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Protocol
@@ -131,9 +132,27 @@ class RandomStates(Callback):
             torch.cuda.set_rng_state_all(state_dict["cuda"])
 
 
+class _NoAdvertisement(logging.Filter):
+    """Drops Lightning's tip to install its cloud logger, printed for every fold."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return "litlogger" not in record.getMessage()
+
+
+_NO_ADVERTISEMENT = _NoAdvertisement()
+
+
+def quiet_lightning() -> None:
+    """Silence what a user cannot act on: Lightning's cloud-logger tip, and torch's ``LeafSpec``
+    deprecation warning that Lightning's own code triggers (idempotent)."""
+    logging.getLogger("lightning.pytorch.utilities.rank_zero").addFilter(_NO_ADVERTISEMENT)
+    warnings.filterwarnings("ignore", message=r"`isinstance\(treespec, LeafSpec\)` is deprecated")
+
+
 def make_trainer(cfg: DictConfig, fold_dir: Path, monitor: str, mode: str) -> lightning.Trainer:
     """The fold's Lightning trainer: ``best.ckpt`` (by ``monitor``), ``last.ckpt`` (every epoch, whatever
     the validation did: what a killed fit resumes from), the random states in both, TensorBoard logs."""
+    quiet_lightning()
     t = cfg.trainer
     checkpoints = fold_dir / "checkpoints"
     callbacks = [

@@ -17,6 +17,7 @@ and raise `InvalidFile` naming the path.
 from __future__ import annotations
 
 import logging
+import re
 from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
@@ -303,6 +304,16 @@ def read_cy101(root: Path | str, behaviors: list[Behavior], on_bad: OnBad = "err
 # Stream readers: the full reads that features need. Each raises InvalidFile naming the path.
 
 
+def _where(error: ValueError) -> str:
+    """Where numpy's ``loadtxt`` found a bad line, in mmnet's words (its own message advises ``usecols``)."""
+    message = str(error)
+    if match := re.search(r"number of columns changed from \d+ to (\d+) at row (\d+)", message):
+        return f" (line {match[2]} has {match[1]} columns)"
+    if match := re.search(r"could not convert string '(.*)' to \w+ at row (\d+)", message):
+        return f" (line {int(match[2]) + 1} holds {match[1]!r}, not a number)"
+    return ""
+
+
 def read_torques(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """Read ``ttrq0.txt``.
 
@@ -313,7 +324,7 @@ def read_torques(path: Path) -> tuple[np.ndarray, np.ndarray]:
         table = np.loadtxt(path, delimiter="\t", dtype=np.float64, ndmin=2)
     except ValueError as error:
         raise InvalidFile(
-            path, f"tab-separated lines of a timestamp and {N_JOINTS} torques ({error})"
+            path, f"tab-separated lines of a timestamp and {N_JOINTS} torques{_where(error)}"
         ) from None
     if table.shape[1] != 1 + N_JOINTS:
         raise InvalidFile(

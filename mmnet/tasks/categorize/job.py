@@ -173,6 +173,7 @@ class CategorizeJob:
             "fold": fold.index,
             "test_objects": list(fold.test_groups),
             "val_objects": list(fold.val_groups),
+            "train_objects": list(fold.train_groups),
             **fold_metrics(predictions),
         }
         _log_test_metrics(trainer, metrics, predictions["classes"])

@@ -42,6 +42,24 @@ def split_rows(data: PreparedBottles, target: str, seed: int) -> dict[str, np.nd
     return {"train": train_all[train], "val": train_all[val], "test": test}
 
 
+MIN_TRIALS = 3
+"""Trials a bottle needs: 5:1 per class by trial leaves one to test, 4:1 of the rest one to validate."""
+
+
+def _check_enough_trials(data: PreparedBottles) -> None:
+    """Raises a ValueError naming the bottle with the fewest trials when it has fewer than `MIN_TRIALS`."""
+    trials: dict = defaultdict(set)
+    for bottle, trial in zip(data.table.bottles, data.table.trials, strict=True):
+        trials[bottle].add(trial)
+    bottle, seen = min(trials.items(), key=lambda item: len(item[1]))
+    if len(seen) < MIN_TRIALS:
+        raise ValueError(
+            f"task=contents splits each class 5:1 by trial, then the training trials 4:1: every bottle needs "
+            f"at least {MIN_TRIALS} trials, and {bottle} has {len(seen)}; record or generate more "
+            f"(python -m mmnet.data.synth bottles --trials {MIN_TRIALS} or more, data.generate.trials)"
+        )
+
+
 @torch.no_grad()
 def _predict(task: ContentsTask, datamodule: BottleDataModule) -> dict:
     task.eval()
@@ -99,6 +117,7 @@ class ContentsJob:
         cfg = self.cfg
         self.data = prepare_bottles(cfg)
         write_json(run_dir / "skipped.json", [p.as_dict() for p in self.data.skipped])
+        _check_enough_trials(self.data)
         return list(range(cfg.cv.repeats)) if cfg.cv.folds is None else list(cfg.cv.folds)
 
     def run_fold(self, index: int, fold_dir: Path) -> dict | None:

@@ -138,6 +138,7 @@ class SegmentJob:
             "fold": fold.index,
             "test_groups": list(fold.test_groups),
             "val_groups": list(fold.val_groups),
+            "train_groups": list(fold.train_groups),
             **scores(predictions),
             "val": {k: v for k, v in scores(val_predictions).items() if "confusion" not in k},
         }

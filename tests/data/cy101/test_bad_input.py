@@ -303,7 +303,7 @@ def garbage_jpeg_body(root: Path) -> None:
 
 
 FULL_READ_INVALID = {
-    "torque_columns": (drop_a_column, torques_of, "7 torques"),
+    "torque_columns": (drop_a_column, torques_of, "7 torques (line 100 has 7 columns)"),
     "torque_nan": (torque_nan, torques_of, "line 100 holds NaN"),
     "garbage_jpeg_body": (garbage_jpeg_body, first_frame, "a decodable JPEG image"),
 }
@@ -323,6 +323,7 @@ def test_invalid_file_found_on_full_read(tiny_root, tiny_copy, tmp_cache, case):
     message = str(excinfo.value)
     assert str(path) in message
     assert expected in message
+    assert "usecols" not in message  # mmnet's words only, not numpy's advice
     assert [(p.path, p.kind, p.recording) for p in excinfo.value.problems] == [
         (path, "invalid", rid("cup_metal"))
     ]

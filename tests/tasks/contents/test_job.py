@@ -42,3 +42,18 @@ def test_contents_run_trains_selects_and_reports(
     written = evaluate(OmegaConf.create({"run_dir": str(tmp_path / "sweep"), "ablation": False}))
     table = "contents_table.md" if "target=content_fill" not in overrides else "content_fill_table.md"
     assert written[table].is_file()
+
+
+def test_too_few_trials_say_the_minimum_and_how_to_get_it(tmp_path):
+    from mmnet.data.bottles.synth.generate import BottleSettings, generate
+
+    root = tmp_path / "bottles"
+    generate(
+        root,
+        BottleSettings(trials=2, contents=("pill", "tablet"), actions=("yaw",)),
+        workers=1,
+        progress=False,
+    )
+    with pytest.raises(ValueError, match=r"at least 3 trials.*has 2; .*--trials 3"):
+        train(_cfg(root, tmp_path / "cache", ["action=yaw"]), tmp_path / "run")
+    assert (tmp_path / "run" / "skipped.json").is_file()

@@ -120,3 +120,9 @@ def test_evaluate_writes_the_segmentation_report(cereal_runs_root, tmp_path):
         assert name in written and written[name].is_file(), name
     table = written["segmentation_table.md"].read_text()
     assert "| hmm audio a5 |" in table
+
+
+def test_too_few_subjects_say_the_minimum_and_how_to_get_it(cereal_runs_root, tmp_path):
+    cfg = compose_train([*on_existing_data("segment", cereal_runs_root, tmp_path / "cache"), "cv.k=4"])
+    with pytest.raises(ValueError, match=r"needs at least 4 subjects, the data has 3 .*cv=random10"):
+        train(cfg, tmp_path / "run")
