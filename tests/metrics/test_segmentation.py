@@ -100,3 +100,14 @@ def test_bad_input_names_the_argument():
         confusion(PRED, GT, 4, normalize="all")
     with pytest.raises(ValueError, match="labels"):
         segments(np.zeros((2, 2), dtype=int))
+
+
+@pytest.mark.parametrize(("overlap", "length"), [(0.1, 1), (0.25, 4), (0.5, 8)])
+def test_a_segment_whose_iou_sits_exactly_on_the_threshold_is_a_hit(overlap, length):
+    total = round(length / overlap)
+    gt = np.ones(total, dtype=int)
+    pred = np.concatenate([np.ones(length, dtype=int), np.zeros(total - length, dtype=int)])
+    assert f1_at(pred, gt, overlap, background=0) == (1, 0, 0)  # IoU = length / total = overlap
+    shorter = np.concatenate([np.ones(length - 1, dtype=int), np.zeros(total - length + 1, dtype=int)])
+    if length > 1:
+        assert f1_at(shorter, gt, overlap, background=0) == (0, 1, 1)  # just under it: a miss

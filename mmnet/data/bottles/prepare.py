@@ -60,6 +60,17 @@ def _split(arrays: np.ndarray, offsets: np.ndarray) -> list[np.ndarray]:
     return [arrays[a:b] for a, b in zip(offsets[:-1], offsets[1:], strict=True)]
 
 
+def feature_cache_path(cache_dir: Path | str, root: Path, settings: BottleMFCCSettings) -> Path:
+    """The cache file of a dataset's clip features: its name hashes every setting, the feature code's
+    version and the dataset root."""
+    made_with = {
+        "version": BOTTLE_FEATURE_VERSION,
+        "mfcc": asdict(settings),
+        "root": str(Path(root).resolve()),
+    }
+    return Path(cache_dir) / "bottles" / digest(made_with)[:16] / "features.npz"
+
+
 def prepare_bottles(cfg: DictConfig) -> PreparedBottles:
     """Generate (synthetic data), read, validate and featurise the configured bottle dataset."""
     if cfg.data.layout != "bottles":
@@ -72,10 +83,7 @@ def prepare_bottles(cfg: DictConfig) -> PreparedBottles:
         raise ValueError(f"{root}: no valid bottle clips (expected a manifest.csv listing 6 s wav clips)")
     clips = sorted(clips, key=lambda c: c.id)
     settings = BottleMFCCSettings(noise_threshold_db=cfg.data.features.noise_threshold_db)
-    key = digest({"version": BOTTLE_FEATURE_VERSION, "mfcc": asdict(settings), "root": str(root.resolve())})[
-        :16
-    ]
-    path = Path(cfg.cache_dir) / "bottles" / key / "features.npz"
+    path = feature_cache_path(cfg.cache_dir, root, settings)
     clips_fingerprint = fingerprint(root, [c.path for c in clips])
     cached = None
     if path.is_file():

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import librosa
 import numpy as np
 import pytest
@@ -14,6 +16,7 @@ from mmnet.data.bottles.features import (
     log_mel_patches,
     vggish_mel_matrix,
 )
+from mmnet.data.bottles.prepare import feature_cache_path
 
 RATE = 16000
 
@@ -126,3 +129,19 @@ def test_log_mel_patches_follow_the_vggish_front_end():
 def test_bad_input(call, match):
     with pytest.raises(ValueError, match=match):
         call()
+
+
+@pytest.mark.parametrize("name", [f.name for f in dataclasses.fields(BottleMFCCSettings)])
+def test_every_mfcc_setting_changed_alone_gets_its_own_cache_file(tmp_path, name):
+    base = BottleMFCCSettings()
+    changed = dataclasses.replace(base, **{name: _changed(getattr(base, name))})
+    assert feature_cache_path(tmp_path, tmp_path, changed) != feature_cache_path(tmp_path, tmp_path, base)
+
+
+def _changed(value):
+    """Another valid value of a setting: flipped, one more, half, or a threshold where there was none."""
+    if value is None:
+        return -30.0
+    if isinstance(value, bool):
+        return not value
+    return value + 1 if isinstance(value, int) else value / 2

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import librosa
@@ -175,3 +176,23 @@ def test_a_minute_takes_well_under_a_second():
     features = htk_mfcc(samples)
     assert time.perf_counter() - start < 1.0
     assert features.shape == (7198, 39)  # floor(959600 / 133.33) + 1
+
+
+@pytest.mark.parametrize("name", [f.name for f in dataclasses.fields(HTKMFCCSettings)])
+def test_every_mfcc_setting_changed_alone_gets_its_own_cache_folder(tmp_path, name):
+    from mmnet.data.cereal.features import CerealFeatureCache
+
+    base = HTKMFCCSettings()
+    changed = dataclasses.replace(base, **{name: _changed(getattr(base, name))})
+    folder = CerealFeatureCache(tmp_path, tmp_path, 0, base).folder
+    assert CerealFeatureCache(tmp_path, tmp_path, 0, changed).folder != folder
+    assert CerealFeatureCache(tmp_path, tmp_path, 1, base).folder != folder  # the microphone channel too
+
+
+def _changed(value):
+    """Another valid value of a setting: flipped, one more, half, or a threshold where there was none."""
+    if value is None:
+        return -30.0
+    if isinstance(value, bool):
+        return not value
+    return value + 1 if isinstance(value, int) else value / 2

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 
 import numpy as np
@@ -94,3 +95,30 @@ def test_the_same_root_named_relatively_or_absolutely_hits_the_same_entry(tiny_r
         FeatureCache, "_build", lambda *a, **k: pytest.fail("relative root rebuilt the cache")
     )
     assert _load(tiny_root.name, tmp_path).meta["path"] == built.meta["path"]
+
+
+def _changed(value):
+    return (not value) if isinstance(value, bool) else value * 2
+
+
+@pytest.mark.parametrize("name", [f.name for f in dataclasses.fields(ExplorationFeatures)])
+def test_every_feature_setting_changed_alone_gets_its_own_entry(tiny_root, tmp_path, name):
+    index = read_cy101(tiny_root, [HOLD])
+    cache = FeatureCache(tmp_path, workers=1, progress=False)
+    base = ExplorationFeatures()
+    changed = dataclasses.replace(base, **{name: _changed(getattr(base, name))})
+    assert cache.entry("tiny", HOLD, changed, index) != cache.entry("tiny", HOLD, base, index)
+
+
+def test_a_non_default_haptic_rate_sets_the_haptic_length(tiny_root, tmp_path):
+    settings = ExplorationFeatures(haptic_rate_hz=25.0)
+    features = _load(tiny_root, tmp_path, settings)
+    frames = features.arrays["vision"].shape[1]
+    assert (
+        features.arrays["haptic"].shape[-1]
+        == round(frames * 25.0 / 10.0)
+        == settings.lengths(frames)["haptic"]
+    )
+    assert features.rates_hz["haptic"] == 25.0
+    default = _load(tiny_root, tmp_path / "default")
+    assert default.arrays["haptic"].shape[-1] == 2 * features.arrays["haptic"].shape[-1]
