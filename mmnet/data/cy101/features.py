@@ -18,13 +18,18 @@ import numpy as np
 from mmnet.data.cy101.behaviors import VIDEO_RATE_HZ
 from mmnet.data.cy101.layout import Recording, read_audio, read_frame, read_torques
 
-FEATURE_VERSION = 2
+FEATURE_VERSION = 3
 """Bump when a change of this module changes what it computes: the cache key includes it."""
 
 
 @dataclass(frozen=True)
 class ExplorationFeatures:
-    """Settings of the exploration features; every field is part of the cache key."""
+    """Settings of the exploration features; every field is part of the cache key.
+
+    ``audio_rate_hz`` is the dataset's reference sample rate: a recording at another rate is resampled
+    to it (soxr, high quality) before its spectrogram, so that every recording's mel bands lie on one
+    frequency grid (CY101 records at 44.1 kHz).
+    """
 
     video_width: int = 120
     video_height: int = 90
@@ -33,6 +38,7 @@ class ExplorationFeatures:
     hop_length: int = 512
     audio_frames_per_video_frame: int = 5
     haptic_rate_hz: float = 50.0
+    audio_rate_hz: float = 44100.0
 
     def lengths(self, n_video_frames: int) -> dict[str, int]:
         """Time steps per modality for a behavior of ``n_video_frames`` frames."""
@@ -80,7 +86,13 @@ def video(frames: tuple, n_frames: int, settings: ExplorationFeatures) -> np.nda
 def log_mel_delta(
     samples: np.ndarray, rate_hz: float, n_steps: int, settings: ExplorationFeatures
 ) -> np.ndarray:
-    """``[2, n_mels, n_steps]`` float32: log-mel power in dB and its delta, resampled to ``n_steps``."""
+    """``[2, n_mels, n_steps]`` float32: log-mel power in dB and its delta, resampled to ``n_steps``; the
+    samples are first resampled from ``rate_hz`` to ``settings.audio_rate_hz`` when they differ."""
+    if rate_hz != settings.audio_rate_hz:
+        samples = librosa.resample(
+            samples, orig_sr=rate_hz, target_sr=settings.audio_rate_hz, res_type="soxr_hq"
+        )
+        rate_hz = settings.audio_rate_hz
     mel = librosa.feature.melspectrogram(
         y=samples, sr=rate_hz, n_fft=settings.n_fft, hop_length=settings.hop_length, n_mels=settings.n_mels
     )
@@ -93,7 +105,7 @@ def log_mel_delta(
 
 def warm_up(settings: ExplorationFeatures) -> None:
     """Compile librosa's numba kernels once, so that forked feature workers do not each pay for it."""
-    log_mel_delta(np.zeros(4 * settings.n_fft, np.float32), 22050.0, 4, settings)
+    log_mel_delta(np.zeros(4 * settings.n_fft, np.float32), settings.audio_rate_hz, 4, settings)
 
 
 def haptic(t_s: np.ndarray, torques: np.ndarray, n_steps: int) -> np.ndarray:

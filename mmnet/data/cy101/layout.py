@@ -22,8 +22,8 @@ from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
+import simplejpeg
 import soundfile
 
 from mmnet.data.cy101.behaviors import BY_FOLDER, EXTRA_FOLDERS, VIDEO_RATE_HZ, Behavior
@@ -357,10 +357,18 @@ def read_frame(path: Path, min_size: tuple[int, int] = (0, 0)) -> np.ndarray:
     Args:
         min_size: (width, height) the caller will resize to; a JPEG at least twice as large is decoded at
             half resolution (DCT scaling: about 3x faster, and the same as decoding then downsampling).
+
+    Raises:
+        InvalidFile: for a file libjpeg cannot decode or reports as corrupt (strict decoding: a frame with
+            intact markers but damaged data is corrupt, not a frame with grey stripes).
     """
-    image = cv2.imread(str(path), cv2.IMREAD_REDUCED_COLOR_2) if min_size != (0, 0) else None
-    if image is None or image.shape[1] < min_size[0] or image.shape[0] < min_size[1]:
-        image = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if image is None:
-        raise InvalidFile(path, "a decodable JPEG image")
-    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+    try:
+        data = path.read_bytes()
+        height, width, _, _ = simplejpeg.decode_jpeg_header(data)
+        half = (-(-width // 2), -(-height // 2))
+        # libjpeg scales by M/8: asking for at least half the size gives exactly its 1/2 DCT-scaled decode
+        reduce = min_size != (0, 0) and half[0] >= min_size[0] and half[1] >= min_size[1]
+        scale = {"min_width": half[0], "min_height": half[1]} if reduce else {}
+        return simplejpeg.decode_jpeg(data, colorspace="RGB", strict=True, **scale)
+    except (ValueError, OSError) as error:
+        raise InvalidFile(path, f"a decodable JPEG image ({error})") from None

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -113,5 +114,8 @@ def summary(data: PreparedData, k: int | None = None) -> dict:
             for fold in data.folds
         ],
         "short_categories": short_categories(f.categories, f.objects, k) if k else {},
+        "audio_rates_hz": dict(
+            sorted(Counter(r.audio_rate_hz for r in data.index.recordings if r.audio_rate_hz).items())
+        ),
         "skipped": f.meta.get("skipped", []),
     }

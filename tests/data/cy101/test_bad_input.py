@@ -298,6 +298,16 @@ def torque_nan(root: Path) -> None:
     edit_line(torques_of(root, "cup_metal"), 100, lambda fields: [*fields[:3], "nan", *fields[4:]])
 
 
+def zeroed_jpeg_middle(root: Path) -> None:
+    """Markers intact (SOI ... EOI), the entropy-coded data zeroed in the middle: libjpeg decodes grey
+    stripes and warns "premature end of data segment"."""
+    path = first_frame(root, "cup_metal")
+    data = bytearray(path.read_bytes())
+    third = len(data) // 3
+    data[third : 2 * third] = bytes(third)
+    path.write_bytes(bytes(data))
+
+
 def garbage_jpeg_body(root: Path) -> None:
     first_frame(root, "cup_metal").write_bytes(b"\xff\xd8" + b"garbage!" * 500 + b"\xff\xd9")
 
@@ -306,6 +316,7 @@ FULL_READ_INVALID = {
     "torque_columns": (drop_a_column, torques_of, "7 torques (line 100 has 7 columns)"),
     "torque_nan": (torque_nan, torques_of, "line 100 holds NaN"),
     "garbage_jpeg_body": (garbage_jpeg_body, first_frame, "a decodable JPEG image"),
+    "zeroed_jpeg_middle": (zeroed_jpeg_middle, first_frame, "a decodable JPEG image (Corrupt JPEG data"),
 }
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import librosa
 import numpy as np
 import pytest
@@ -69,3 +71,19 @@ def test_shapes_and_rates_per_behavior(tiny_root, tmp_path, name, typical):
     assert features.arrays["haptic"].shape == (15, 7, 5 * n_frames)
     assert features.rates_hz == {"vision": 10.0, "audio": 50.0, "haptic": 50.0}
     assert np.isfinite(features.arrays["audio"]).all() and np.isfinite(features.arrays["haptic"]).all()
+
+
+def test_a_recording_at_another_sample_rate_gets_the_same_mel_bands():
+    settings = ExplorationFeatures()
+    rng = np.random.default_rng(0)
+    t = np.arange(int(2.0 * 44100)) / 44100
+    # a chirp and a few partials over noise: energy in every mel band
+    samples = (0.3 * np.sin(2 * np.pi * (200 * t + 2000 * t**2)) + 0.02 * rng.standard_normal(t.size)).astype(
+        np.float32
+    )
+    at_48k = librosa.resample(samples, orig_sr=44100, target_sr=48000, res_type="soxr_hq")
+    reference = log_mel_delta(samples, 44100.0, 50, settings)[0]
+    resampled = log_mel_delta(at_48k, 48000.0, 50, settings)[0]
+    unresampled = log_mel_delta(at_48k, 48000.0, 50, dataclasses.replace(settings, audio_rate_hz=48000.0))[0]
+    assert np.abs(resampled - reference).mean() < 0.1  # dB
+    assert np.abs(unresampled - reference).mean() > 5 * np.abs(resampled - reference).mean()
