@@ -60,7 +60,15 @@ class BaseTask(lightning.LightningModule):
 
     def _step(self, batch: dict, stage: str) -> torch.Tensor:
         loss, preds, target, size = self.evaluate(batch, stage)
-        self.log(f"{stage}_loss", loss, prog_bar=stage != "test", batch_size=size, sync_dist=True)
+        self.log(
+            f"{stage}_loss",
+            loss,
+            prog_bar=stage != "test",
+            on_step=stage == "train",
+            on_epoch=True,  # the epoch's mean, also for epochs of fewer batches than the logging interval
+            batch_size=size,
+            sync_dist=True,
+        )
         if preds is not None:
             metrics = getattr(self, f"{stage}_metrics")
             metrics.update(preds, target)

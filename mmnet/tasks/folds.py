@@ -24,7 +24,13 @@ from typing import Protocol
 import lightning
 import numpy as np
 import torch
-from lightning.pytorch.callbacks import Callback, EarlyStopping, ModelCheckpoint, RichProgressBar
+from lightning.pytorch.callbacks import (
+    Callback,
+    EarlyStopping,
+    LearningRateMonitor,
+    ModelCheckpoint,
+    RichProgressBar,
+)
 from lightning.pytorch.loggers import TensorBoardLogger
 from omegaconf import DictConfig, OmegaConf
 from rich.console import Console
@@ -40,6 +46,8 @@ class FamilyJob(Protocol):
 
     name: str
     """The family (``categorize``, ``segment``, ``contents``), written as ``results.json``'s ``task``."""
+    cfg: DictConfig
+    """The run's composed config."""
 
     def prepare(self, run_dir: Path) -> list[int]:
         """Prepare the data and write the run's data files; returns the fold indices to run (none: the
@@ -71,6 +79,7 @@ def cross_validate(job: FamilyJob, run_dir: Path) -> dict:
             metrics = job.run_fold(index, fold_dir)
             if metrics is not None:
                 write_json(fold_dir / "metrics.json", metrics)
+                log_fold(fold_dir, job.cfg, metrics)
         per_fold.append(metrics)  # every rank of a distributed run takes part in every fold
     if not per_fold or any(metrics is None for metrics in per_fold):
         return {}
@@ -78,6 +87,47 @@ def cross_validate(job: FamilyJob, run_dir: Path) -> dict:
     write_json(run_dir / "results.json", results)
     Console().print(f"[bold]{job.describe(results)} over {len(per_fold)} fold(s) -> {run_dir}")
     return results
+
+
+def log_fold(fold_dir: Path, cfg: DictConfig, metrics: dict) -> None:
+    """A finished fold's scalar metrics (``test/<name>``, ``val/<name>``) and the run's hyper-parameters
+    with them, into the fold's TensorBoard folder, the same way for every family (those that train
+    without Lightning too)."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    scalars = {f"test/{k}": v for k, v in metrics.items() if _scalar(v)}
+    scalars |= {f"val/{k}": v for k, v in (metrics.get("val") or {}).items() if _scalar(v)}
+    with SummaryWriter(str(fold_dir / "tb")) as writer:
+        for name, value in scalars.items():
+            writer.add_scalar(name, value)
+        writer.add_hparams(_hyperparameters(cfg), {f"hp/{k}": v for k, v in scalars.items()}, run_name=".")
+
+
+def _scalar(value) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and np.isfinite(value)
+
+
+def _hyperparameters(cfg: DictConfig) -> dict:
+    """The settings that tell runs apart (task, data, model, optimiser, epochs, seed) as flat scalars."""
+    flat = {
+        "task": cfg.task.name,
+        "data": cfg.data.name,
+        "seed": cfg.seed,
+        "max_epochs": cfg.trainer.max_epochs,
+    }
+    for group in ("model", "optim"):
+        for key, value in _flatten(OmegaConf.to_container(cfg[group], resolve=True), group).items():
+            flat[key] = value if isinstance(value, int | float | str | bool) else str(value)
+    return flat
+
+
+def _flatten(tree: dict, prefix: str) -> dict:
+    """``{"a": {"b": 1}}`` -> ``{"prefix.a.b": 1}``."""
+    out = {}
+    for key, value in tree.items():
+        name = f"{prefix}.{key}"
+        out |= _flatten(value, name) if isinstance(value, dict) else {name: value}
+    return out
 
 
 def finished_metrics(fold_dir: Path, what: str) -> dict | None:
@@ -157,6 +207,7 @@ def make_trainer(cfg: DictConfig, fold_dir: Path, monitor: str, mode: str) -> li
     checkpoints = fold_dir / "checkpoints"
     callbacks = [
         RandomStates(),
+        LearningRateMonitor(logging_interval="epoch"),
         ModelCheckpoint(dirpath=checkpoints, filename="best", monitor=monitor, mode=mode),
         ModelCheckpoint(dirpath=checkpoints, filename="last", enable_version_counter=False),
     ]
@@ -177,7 +228,7 @@ def make_trainer(cfg: DictConfig, fold_dir: Path, monitor: str, mode: str) -> li
         log_every_n_steps=t.log_every_n_steps,
         limit_train_batches=t.limit_train_batches,
         callbacks=callbacks,
-        logger=TensorBoardLogger(str(fold_dir), name="tb", version=""),
+        logger=TensorBoardLogger(str(fold_dir), name="tb", version="", default_hp_metric=False),
         enable_progress_bar=cfg.progress,
         enable_model_summary=False,
         default_root_dir=str(fold_dir),

@@ -97,11 +97,10 @@ def fold_metrics(predictions: dict) -> dict:
 
 
 def _log_test_metrics(trainer: lightning.Trainer, metrics: dict, classes: list[str]) -> None:
-    """Per-class F1 and confusion matrix of the selected checkpoint's test, into the fold's TensorBoard."""
+    """Per-class F1 and confusion matrix of the selected checkpoint's test, into the fold's TensorBoard
+    (the fold loop logs the scalar metrics of every family)."""
     writer = trainer.logger.experiment
     step = trainer.global_step
-    writer.add_scalar("test/accuracy", metrics["accuracy"], step)
-    writer.add_scalar("test/macro_f1", metrics["macro_f1"], step)
     for name, value in zip(classes, metrics["per_class_f1"], strict=True):
         writer.add_scalar(f"test_f1/{name}", value, step)
     writer.add_figure("test/confusion", confusion_figure(np.array(metrics["confusion"]), classes), step)
