@@ -32,10 +32,11 @@ from lightning.pytorch.callbacks import (
     RichProgressBar,
 )
 from lightning.pytorch.loggers import TensorBoardLogger
+from lightning.pytorch.plugins.io import TorchCheckpointIO
 from omegaconf import DictConfig, OmegaConf
 from rich.console import Console
 
-from mmnet.files import write_json
+from mmnet.files import save_torch, write_json
 from mmnet.tasks.base import BaseTask
 
 log = logging.getLogger(__name__)
@@ -199,6 +200,15 @@ def quiet_lightning() -> None:
     warnings.filterwarnings("ignore", message=r"`isinstance\(treespec, LeafSpec\)` is deprecated")
 
 
+class AtomicCheckpointIO(TorchCheckpointIO):
+    """Checkpoints written to a temporary file and renamed over the old one (`mmnet.files.save_torch`):
+    a full disk or a kill mid-write leaves the previous ``last.ckpt`` or ``best.ckpt`` whole."""
+
+    def save_checkpoint(self, checkpoint: dict, path, storage_options=None) -> None:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        save_torch(path, checkpoint)
+
+
 def make_trainer(cfg: DictConfig, fold_dir: Path, monitor: str, mode: str) -> lightning.Trainer:
     """The fold's Lightning trainer: ``best.ckpt`` (by ``monitor``), ``last.ckpt`` (every epoch, whatever
     the validation did: what a killed fit resumes from), the random states in both, TensorBoard logs."""
@@ -229,6 +239,7 @@ def make_trainer(cfg: DictConfig, fold_dir: Path, monitor: str, mode: str) -> li
         limit_train_batches=t.limit_train_batches,
         callbacks=callbacks,
         logger=TensorBoardLogger(str(fold_dir), name="tb", version="", default_hp_metric=False),
+        plugins=[AtomicCheckpointIO()],
         enable_progress_bar=cfg.progress,
         enable_model_summary=False,
         default_root_dir=str(fold_dir),

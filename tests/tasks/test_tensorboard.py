@@ -3,6 +3,7 @@ trains with Lightning, and the fold's test and validation metrics with the run's
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
@@ -18,10 +19,8 @@ def _tags(tb: Path) -> set[str]:
         accumulator = EventAccumulator(str(events))
         accumulator.Reload()
         tags |= set(accumulator.Tags()["scalars"])
-        try:
+        with contextlib.suppress(KeyError):  # an event file without hyper-parameters
             tags |= {f"plugin:{p}" for p in accumulator.PluginTagToContent("hparams")}
-        except KeyError:  # this event file holds no hyper-parameters
-            pass
     return tags
 
 

@@ -334,8 +334,17 @@ def read_torques(path: Path) -> tuple[np.ndarray, np.ndarray]:
     if not np.isfinite(table).all():
         row = int(np.flatnonzero(~np.isfinite(table).all(axis=1))[0]) + 1
         raise InvalidFile(path, f"finite numbers (line {row} holds NaN or inf)")
-    with path.open("rb") as f:  # float64 cannot hold ns since the epoch exactly: reread the first stamp
-        t0 = int(f.readline().split(b"\t")[0])
+    # float64 cannot hold ns since the epoch exactly: reread the first stamp as an integer
+    first = next(
+        line for line in path.read_bytes().splitlines() if line.strip() and not line.startswith(b"#")
+    )
+    try:
+        t0 = int(first.split(b"\t")[0])
+    except ValueError:
+        stamp = first.split(b"\t")[0].decode(errors="replace")
+        raise InvalidFile(
+            path, f"integer nanosecond timestamps first on each line, found {stamp!r}"
+        ) from None
     t_s = (table[:, 0] - float(t0)) / 1e9
     return t_s, table[:, 1:].astype(np.float32)
 
