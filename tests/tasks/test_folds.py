@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from omegaconf import OmegaConf
 
 from mmnet.tasks.folds import cross_validate, finished_metrics, summarize
 
@@ -15,6 +16,17 @@ class FakeJob:
     """A `FamilyJob` without training: fold ``k``'s metrics are simple functions of ``k``."""
 
     name = "fake"
+
+    cfg = OmegaConf.create(
+        {
+            "task": {"name": "fake"},
+            "data": {"name": "none"},
+            "seed": 0,
+            "trainer": {"max_epochs": 1},
+            "model": {"name": "fake"},
+            "optim": {"lr": 0.1},
+        }
+    )
 
     def __init__(self, folds: list[int], none_for: tuple[int, ...] = (), offset: float = 0.0):
         self.folds = folds
