@@ -17,6 +17,7 @@ from mmnet.data.bottles.features import (
     vggish_mel_matrix,
 )
 from mmnet.data.bottles.prepare import feature_cache_path
+from tests.settings import another_value
 
 RATE = 16000
 
@@ -134,14 +135,5 @@ def test_bad_input(call, match):
 @pytest.mark.parametrize("name", [f.name for f in dataclasses.fields(BottleMFCCSettings)])
 def test_every_mfcc_setting_changed_alone_gets_its_own_cache_file(tmp_path, name):
     base = BottleMFCCSettings()
-    changed = dataclasses.replace(base, **{name: _changed(getattr(base, name))})
+    changed = dataclasses.replace(base, **{name: another_value(getattr(base, name))})
     assert feature_cache_path(tmp_path, tmp_path, changed) != feature_cache_path(tmp_path, tmp_path, base)
-
-
-def _changed(value):
-    """Another valid value of a setting: flipped, one more, half, or a threshold where there was none."""
-    if value is None:
-        return -30.0
-    if isinstance(value, bool):
-        return not value
-    return value + 1 if isinstance(value, int) else value / 2

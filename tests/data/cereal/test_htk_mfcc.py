@@ -22,6 +22,7 @@ from mmnet.data.cereal.htk_mfcc import (
     mel,
     select,
 )
+from tests.settings import another_value
 
 RATE = 16000
 INTEGER_SHIFT = HTKMFCCSettings(shift_s=133 / RATE)
@@ -183,16 +184,7 @@ def test_every_mfcc_setting_changed_alone_gets_its_own_cache_folder(tmp_path, na
     from mmnet.data.cereal.features import CerealFeatureCache
 
     base = HTKMFCCSettings()
-    changed = dataclasses.replace(base, **{name: _changed(getattr(base, name))})
+    changed = dataclasses.replace(base, **{name: another_value(getattr(base, name))})
     folder = CerealFeatureCache(tmp_path, tmp_path, 0, base).folder
     assert CerealFeatureCache(tmp_path, tmp_path, 0, changed).folder != folder
     assert CerealFeatureCache(tmp_path, tmp_path, 1, base).folder != folder  # the microphone channel too
-
-
-def _changed(value):
-    """Another valid value of a setting: flipped, one more, half, or a threshold where there was none."""
-    if value is None:
-        return -30.0
-    if isinstance(value, bool):
-        return not value
-    return value + 1 if isinstance(value, int) else value / 2

@@ -13,6 +13,7 @@ from mmnet.data.cy101.behaviors import behavior
 from mmnet.data.cy101.cache import FeatureCache
 from mmnet.data.cy101.features import ExplorationFeatures
 from mmnet.data.cy101.layout import read_cy101
+from tests.settings import another_value
 
 HOLD = behavior("hold")
 
@@ -97,16 +98,12 @@ def test_the_same_root_named_relatively_or_absolutely_hits_the_same_entry(tiny_r
     assert _load(tiny_root.name, tmp_path).meta["path"] == built.meta["path"]
 
 
-def _changed(value):
-    return (not value) if isinstance(value, bool) else value * 2
-
-
 @pytest.mark.parametrize("name", [f.name for f in dataclasses.fields(ExplorationFeatures)])
 def test_every_feature_setting_changed_alone_gets_its_own_entry(tiny_root, tmp_path, name):
     index = read_cy101(tiny_root, [HOLD])
     cache = FeatureCache(tmp_path, workers=1, progress=False)
     base = ExplorationFeatures()
-    changed = dataclasses.replace(base, **{name: _changed(getattr(base, name))})
+    changed = dataclasses.replace(base, **{name: another_value(getattr(base, name))})
     assert cache.entry("tiny", HOLD, changed, index) != cache.entry("tiny", HOLD, base, index)
 
 
