@@ -24,7 +24,7 @@ REPO = Path(__file__).resolve().parents[2]
 RUN = """
 import os, signal, sys
 import lightning
-import mmnet.tasks.folds as folds
+import mmnet.tasks.trainer as trainer_module
 import mmnet.tasks.categorize.job as job
 from mmnet.run import train
 from tests.configs import compose_train
@@ -43,12 +43,12 @@ class Kill(lightning.Callback):
         if point == "between-epochs" and trainer.current_epoch == 2:
             kill()
 
-make_trainer = folds.make_trainer
+make_trainer = trainer_module.make_trainer
 def killing_trainer(*args, **kwargs):
     trainer = make_trainer(*args, **kwargs)
     trainer.callbacks.insert(0, Kill())
     return trainer
-folds.make_trainer = killing_trainer
+trainer_module.make_trainer = killing_trainer
 
 predict, run_fold = job._predict, job.CategorizeJob.run_fold
 def killing_predict(task, datamodule, fractions):

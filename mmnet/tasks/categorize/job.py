@@ -28,7 +28,8 @@ from mmnet.data.cy101.prepare import PreparedData, fold_features, load_features,
 from mmnet.files import save_torch, write_json
 from mmnet.report.plots import confusion_figure
 from mmnet.tasks.categorize.task import CategorizeTask
-from mmnet.tasks.folds import fit_and_select, model_options, summarize
+from mmnet.tasks.folds import model_options, summarize
+from mmnet.tasks.trainer import fit_and_select
 
 log = logging.getLogger(__name__)
 

@@ -23,7 +23,8 @@ from mmnet.data.bottles.prepare import PreparedBottles, prepare_bottles
 from mmnet.data.splits import split_per_class
 from mmnet.files import save_torch, write_json
 from mmnet.tasks.contents.task import ContentsTask
-from mmnet.tasks.folds import fit_and_select, model_options, summarize
+from mmnet.tasks.folds import model_options, summarize
+from mmnet.tasks.trainer import fit_and_select
 
 log = logging.getLogger(__name__)
 

@@ -11,8 +11,9 @@ from mmnet.data.cereal.datamodule import CerealDataModule, unpool_labels
 from mmnet.data.cereal.prepare import PreparedCereal
 from mmnet.data.cereal.views import ViewSpec
 from mmnet.data.splits import Fold
-from mmnet.tasks.folds import fit_and_select, model_options
+from mmnet.tasks.folds import model_options
 from mmnet.tasks.segment.task import SegmentTask
+from mmnet.tasks.trainer import fit_and_select
 
 
 def decode_recordings(task: SegmentTask, datamodule: CerealDataModule, split: str) -> dict:
