@@ -64,10 +64,6 @@ class Spec:
             raise ValueError("a frame-resolution Spec needs frame_rate_hz")
 
     @property
-    def num_classes(self) -> int:
-        return len(self.classes)
-
-    @property
     def in_features(self) -> int:
         """The width of the shared feature matrix the column modalities make up."""
         return max((m.columns[1] for m in self.modalities.values() if m.columns), default=0)

@@ -71,8 +71,7 @@ def test_from_dict_of_a_spec_returns_it():
     assert Spec.from_dict(spec) is spec
 
 
-def test_num_classes_and_in_features():
-    assert _frame_spec().num_classes == 2
+def test_in_features():
     assert _frame_spec().in_features == 17
     assert _recording_spec().in_features == 0
 

@@ -158,9 +158,12 @@ def group_folds(groups: Sequence[str], k: int) -> list[Fold]:
             f"group_folds needs at least 3 distinct groups (train, validation, test), "
             f"got {len(distinct)}: {distinct}"
         )
-    if not 3 <= k <= len(distinct):
+    if k < 3:
+        raise ValueError(f"group_folds needs k >= 3 (train, validation, test), got k={k}")
+    if k > len(distinct):
         raise ValueError(
-            f"group_folds needs 3 <= k <= {len(distinct)} (the number of distinct groups), got k={k}"
+            f"{k}-fold cross-validation by group needs at least {k} distinct groups, got {len(distinct)}: "
+            f"{distinct}"
         )
     dealt = [distinct[j::k] for j in range(k)]
     return [_fold(i, groups, dealt[i], dealt[(i + 1) % k]) for i in range(k)]

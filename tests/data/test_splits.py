@@ -185,7 +185,7 @@ def test_group_folds_round_robin():
 def test_group_folds_bad_arguments():
     with pytest.raises(ValueError, match="at least 3 distinct groups"):
         group_folds(["a", "b", "a"], k=2)
-    with pytest.raises(ValueError, match="k <= 4"):
+    with pytest.raises(ValueError, match=r"5-fold cross-validation by group needs at least 5 .* got 4"):
         group_folds(["a", "b", "c", "d"], k=5)
     with pytest.raises(ValueError, match="got k=2"):
         group_folds(["a", "b", "c", "d"], k=2)

@@ -46,14 +46,13 @@ def _ensure_synthetic(cfg: DictConfig) -> None:
 def folds_for(cfg: DictConfig, recordings: list[RecordingFeatures]) -> list[Fold]:
     """The folds ``cfg.cv`` asks for: subject-based (``group``) or the paper's random splits."""
     if cfg.cv.kind == "group":
-        subjects = sorted({r.subject for r in recordings})
-        if len(subjects) < max(cfg.cv.k, 3):
+        try:
+            folds = group_folds([r.subject for r in recordings], cfg.cv.k)
+        except ValueError as error:
             raise ValueError(
-                f"subject-based {cfg.cv.k}-fold cross-validation needs at least {max(cfg.cv.k, 3)} subjects, "
-                f"the data has {len(subjects)} ({', '.join(subjects)}): record or generate more "
-                "(data.generate.subjects), lower cv.k (3 at least), or split at random (cv=random10)"
-            )
-        folds = group_folds([r.subject for r in recordings], cfg.cv.k)
+                f"subject folds: {error}; record or generate more subjects (data.generate.subjects), "
+                "lower cv.k (3 at least), or split at random (cv=random10)"
+            ) from None
     elif cfg.cv.kind == "random":
         folds = random_splits(
             [r.id for r in recordings], cfg.cv.repeats, cfg.cv.test_fraction, cfg.cv.val_fraction, cfg.cv.seed

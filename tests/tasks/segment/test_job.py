@@ -124,5 +124,7 @@ def test_evaluate_writes_the_segmentation_report(cereal_runs_root, tmp_path):
 
 def test_too_few_subjects_say_the_minimum_and_how_to_get_it(cereal_runs_root, tmp_path):
     cfg = compose_train([*on_existing_data("segment", cereal_runs_root, tmp_path / "cache"), "cv.k=4"])
-    with pytest.raises(ValueError, match=r"needs at least 4 subjects, the data has 3 .*cv=random10"):
+    with pytest.raises(
+        ValueError, match=r"subject folds: 4-fold .* at least 4 distinct groups, got 3: .*cv=random10"
+    ):
         train(cfg, tmp_path / "run")
