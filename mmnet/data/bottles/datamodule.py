@@ -18,7 +18,6 @@ import torch
 from torch.utils.data import Dataset
 
 from mmnet.data.bottles.features import VGGISH_PATCH_FRAMES, BottleMFCCSettings
-from mmnet.data.bottles.layout import CONTENTS, FILLS
 from mmnet.data.bottles.prepare import PreparedBottles
 from mmnet.data.bottles.protocol import (
     Example,
@@ -30,6 +29,7 @@ from mmnet.data.bottles.protocol import (
     single_action_examples,
 )
 from mmnet.data.datamodule import FoldDataModule
+from mmnet.data.medicines import CONTENTS, FILLS
 from mmnet.data.normalize import Standardizer
 from mmnet.spec import ModalitySpec, Spec
 

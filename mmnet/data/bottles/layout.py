@@ -34,31 +34,11 @@ from pathlib import Path, PurePosixPath
 import numpy as np
 import soundfile
 
+from mmnet.data.medicines import CONTENTS, FILLS_OF, content_fill
 from mmnet.data.problems import DatasetError, InvalidFile, OnBad, Problem, triage
 from mmnet.data.wav import wav_truncation
 
-CONTENTS = (
-    "alcohol",
-    "capsule",
-    "cicada slough",
-    "empty",
-    "hawthorn",
-    "oyster",
-    "particle",
-    "pill",
-    "red dates",
-    "semen cassiae",
-    "tablet",
-    "wax pill",
-)
-EMPTY = "empty"
 ACTIONS = ("yaw", "roll", "pitch", "shake")
-FILLS = ("1/4", "2/4", "3/4")
-EMPTY_FILL = "0"
-"""The empty bottle's only fill value."""
-FILLS_OF = {content: (EMPTY_FILL,) if content == EMPTY else FILLS for content in CONTENTS}
-CONTENT_FILLS = tuple(EMPTY if c == EMPTY else f"{c} {f}" for c, fills in FILLS_OF.items() for f in fills)
-"""The 34 content-at-fill classes (``"pill 2/4"``; ``"empty"``), in `CONTENTS` then `FILLS` order."""
 DURATION_S = 6.0
 SAMPLE_RATE_HZ = 16000
 """The generator's rate; the reader accepts any."""
@@ -105,11 +85,6 @@ class BottleClip:
         if self.sample_rate is None or self.n_samples is None:
             raise ValueError(f"{self.id}: length unknown; pass the clip through validate() first")
         return self.n_samples / self.sample_rate
-
-
-def content_fill(content: str, fill: str) -> str:
-    """``("pill", "2/4")`` -> ``"pill 2/4"``; the empty bottle -> ``"empty"``."""
-    return EMPTY if content == EMPTY else f"{content} {fill}"
 
 
 def content_slug(content: str) -> str:

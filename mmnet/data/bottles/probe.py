@@ -22,7 +22,8 @@ from sklearn.model_selection import StratifiedKFold, cross_val_predict
 from sklearn.pipeline import make_pipeline
 from sklearn.preprocessing import StandardScaler
 
-from mmnet.data.bottles.layout import ACTIONS, BottleClip, content_fill, find_clips, read_clip, validate
+from mmnet.data.bottles.layout import ACTIONS, BottleClip, find_clips, read_clip, validate
+from mmnet.data.medicines import content_fill
 
 N_MFCC = 21
 WINDOW_S, STEP_S = 0.030, 0.015

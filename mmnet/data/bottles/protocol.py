@@ -39,10 +39,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mmnet.data.medicines import EMPTY
+
 ACTION_ORDER = ("yaw", "roll", "pitch", "shake")
 """The order the robot performs the actions in (section 5.3), and of the parts of an all-actions example."""
-EMPTY = "empty"
-"""The content of the empty bottle, which has no fill level."""
 
 
 @dataclass(frozen=True)

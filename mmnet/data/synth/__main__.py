@@ -11,7 +11,7 @@ import argparse
 import sys
 import time
 
-from mmnet.data.bottles.layout import ACTIONS, CONTENTS
+from mmnet.data.bottles.layout import ACTIONS
 from mmnet.data.bottles.synth.generate import BottleSettings
 from mmnet.data.bottles.synth.generate import generate as generate_bottles
 from mmnet.data.cereal.synth.generate import CerealSettings
@@ -19,6 +19,7 @@ from mmnet.data.cereal.synth.generate import generate as generate_cereal
 from mmnet.data.cy101.behaviors import behavior
 from mmnet.data.cy101.synth.generate import ExploreSettings, generate
 from mmnet.data.cy101.synth.objects import PROTOTYPES
+from mmnet.data.medicines import CONTENTS
 
 
 def _explore(args: argparse.Namespace) -> None:

@@ -12,10 +12,6 @@ import soundfile
 
 from mmnet.data.bottles.layout import (
     ACTIONS,
-    CONTENT_FILLS,
-    CONTENTS,
-    EMPTY_FILL,
-    FILLS,
     MANIFEST,
     BottleClip,
     InvalidFile,
@@ -24,6 +20,7 @@ from mmnet.data.bottles.layout import (
     read_clip,
     validate,
 )
+from mmnet.data.medicines import CONTENT_FILLS, CONTENTS, EMPTY_FILL, FILLS
 from mmnet.data.problems import DatasetError
 
 from .test_synth import tiny_bottles_root

@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 import soundfile
 
-from mmnet.data.bottles.layout import ACTIONS, CONTENTS, EMPTY, FILLS_OF, MANIFEST, find_clips, validate
+from mmnet.data.bottles.layout import ACTIONS, MANIFEST, find_clips, validate
 from mmnet.data.bottles.probe import main as probe_main
 from mmnet.data.bottles.synth.generate import SETTINGS_FILE, BottleSettings, generate, write_clip
+from mmnet.data.medicines import CONTENTS, EMPTY, FILLS_OF
 from mmnet.data.synth.__main__ import main as synth_main
 
 TINY = BottleSettings(seed=0, trials=1)

@@ -45,9 +45,7 @@ import soundfile
 
 from mmnet.data.bottles.layout import (
     ACTIONS,
-    CONTENTS,
     DURATION_S,
-    FILLS_OF,
     MANIFEST,
     MANIFEST_HEADER,
     SAMPLE_RATE_HZ,
@@ -56,6 +54,7 @@ from mmnet.data.bottles.layout import (
 )
 from mmnet.data.bottles.synth.sound import render_clip
 from mmnet.data.generation import check_ours, generation_lock, run_jobs
+from mmnet.data.medicines import CONTENTS, FILLS_OF
 from mmnet.files import write_json, write_text
 
 GENERATOR_VERSION = 1

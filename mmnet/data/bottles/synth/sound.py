@@ -35,6 +35,7 @@ import numpy as np
 from scipy import signal
 
 from mmnet.data.bottles.synth.motion import RATE_HZ, Motion, motor_noise, robot_motion
+from mmnet.data.medicines import EMPTY
 from mmnet.data.signals import add_at, bubble
 
 LN1000 = float(np.log(1000.0))
@@ -221,7 +222,7 @@ def render_clip(
     """The microphone's signal for one action on one bottle.
 
     Args:
-        content: one of `mmnet.data.bottles.layout.CONTENTS`.
+        content: one of `mmnet.data.medicines.CONTENTS`.
         fill: fraction of the bottle's capacity (0 for the empty bottle).
         action: one of `mmnet.data.bottles.layout.ACTIONS`.
         duration_s: the recording's length.
@@ -232,7 +233,7 @@ def render_clip(
     n = int(round(duration_s * RATE_HZ))
     motion = robot_motion(action, n, rng)
     motor = motor_noise(action, motion, rng)
-    if content == "empty":
+    if content == EMPTY:
         sound, force, damping = np.zeros(n), np.zeros(n), 0.0
     elif content == "alcohol":
         (sound, force), damping = slosh(fill, motion, rng), LIQUID_DAMPING * fill
