@@ -36,6 +36,11 @@ def write_text(path: Path | str, text: str) -> Path:
     return _write_atomically(path, lambda tmp: tmp.write_text(text))
 
 
+def write_bytes(path: Path | str, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically."""
+    return _write_atomically(path, lambda tmp: tmp.write_bytes(data))
+
+
 def write_json(path: Path | str, obj: Any) -> Path:
     """Write ``obj`` as indented JSON to ``path`` atomically."""
     return write_text(path, json.dumps(obj, indent=2))

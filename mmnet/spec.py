@@ -12,7 +12,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Literal
 
-Problem = Literal["classification", "segmentation"]
+Problem = Literal["classification", "segmentation", "grounding"]
 Resolution = Literal["recording", "frame"]
 
 
@@ -40,14 +40,17 @@ class Spec:
     """What a model needs of its data.
 
     Attributes:
-        problem: ``classification`` (one label per example) or ``segmentation`` (a label per frame).
+        problem: ``classification`` (one label per example), ``segmentation`` (a label per frame) or
+            ``grounding`` (a box in an image per text expression).
         resolution: ``recording`` (labels per example) or ``frame`` (labels per frame at ``frame_rate_hz``).
-        classes: the class names, in label order.
+        classes: the class names, in label order (grounding: the object kinds the images hold).
         modalities: name -> `ModalitySpec`, in the order the datamodule batches them.
         frame_rate_hz: the rate of the labels and of the model's steps, for ``frame`` resolution (Hz).
         normalizer: the training statistics of each modality, ``{name: {"mean": [...], "std": [...]}}``:
             the datamodule applies them, but for uint8 video, which the model normalises on the device
             (``vision``: per RGB channel in [0, 1]); inference on raw recordings needs them too.
+        vocabulary: the words a text stream's token ids index (id 0 pads, id 1 is unknown); empty for
+            data without text.
     """
 
     problem: Problem
@@ -56,6 +59,7 @@ class Spec:
     modalities: dict[str, ModalitySpec]
     frame_rate_hz: float | None = None
     normalizer: dict[str, dict[str, list]] = field(default_factory=dict)
+    vocabulary: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if not self.classes:
@@ -85,6 +89,7 @@ class Spec:
             },
             "frame_rate_hz": self.frame_rate_hz,
             "normalizer": self.normalizer,
+            "vocabulary": list(self.vocabulary),
         }
 
     @classmethod
@@ -110,6 +115,7 @@ class Spec:
             modalities=modalities,
             frame_rate_hz=d.get("frame_rate_hz"),
             normalizer=dict(d.get("normalizer") or {}),
+            vocabulary=tuple(d.get("vocabulary") or ()),
         )
 
 

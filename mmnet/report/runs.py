@@ -13,7 +13,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import torch
-from omegaconf import OmegaConf
+from omegaconf import DictConfig, OmegaConf
 
 from mmnet.data.cy101.behaviors import BEHAVIORS
 
@@ -141,6 +141,35 @@ def _with_labels(runs: list[Run], root: Path) -> list[Run]:
         )
         labels.update({r.path: f"{model} ({v})" for r, v in zip(group, variants, strict=True)})
     return [replace(r, label=labels[r.path]) for r in runs]
+
+
+def run_data_config(run_dir: Path | str) -> DictConfig:
+    """The run's ``.hydra/config.yaml``, with relative data and cache paths made absolute.
+
+    Training resolves ``data.root`` and ``cache_dir`` against the folder it was launched from, which Hydra
+    records as ``hydra.runtime.cwd`` in ``.hydra/hydra.yaml``; without it, the current folder is used.
+
+    Raises:
+        FileNotFoundError: naming the missing config, or the data root of non-synthetic data.
+    """
+    run_dir = Path(run_dir)
+    path = run_dir / ".hydra" / "config.yaml"
+    if not path.is_file():
+        raise FileNotFoundError(f"{run_dir} has no {path.relative_to(run_dir)}: cannot rebuild its data")
+    cfg = OmegaConf.load(path)
+    hydra_yaml = run_dir / ".hydra" / "hydra.yaml"
+    launch = (
+        OmegaConf.select(OmegaConf.load(hydra_yaml), "hydra.runtime.cwd") if hydra_yaml.is_file() else None
+    )
+    base = Path(launch) if launch else Path.cwd()
+    for key in ("data.root", "cache_dir"):
+        value = Path(str(OmegaConf.select(cfg, key)))
+        OmegaConf.update(cfg, key, str(value if value.is_absolute() else base / value))
+    OmegaConf.update(cfg, "output_dir", str(run_dir))
+    OmegaConf.update(cfg, "progress", False)
+    if cfg.data.generate is None and not Path(cfg.data.root).is_dir():
+        raise FileNotFoundError(f"the data of {run_dir} is not at data.root={cfg.data.root} (from {path})")
+    return cfg
 
 
 def task_of(results_path: Path) -> str:

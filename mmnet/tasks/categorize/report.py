@@ -18,13 +18,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
 from mmnet import files
 from mmnet.report.combine import Combined, combine_behaviors
 from mmnet.report.over_time import Curve, accuracy_over_time, curves_csv
 from mmnet.report.plots import accuracy_over_time_figure, confusion_figure, fscore_figure
-from mmnet.report.runs import Run, behavior_key, find_runs, labels_of
+from mmnet.report.runs import Run, behavior_key, find_runs, labels_of, run_data_config
 from mmnet.report.tables import metric_table
 from mmnet.tasks.categorize.ablation import AblationRow, modality_ablation
 
@@ -37,35 +37,6 @@ log = logging.getLogger(__name__)
 
 LoadTestBatches = Callable[[Path, int], Iterable[Mapping]]
 """``(run_dir, fold) -> that fold's test batches``."""
-
-
-def run_data_config(run_dir: Path | str) -> DictConfig:
-    """The run's ``.hydra/config.yaml``, with relative data and cache paths made absolute.
-
-    Training resolves ``data.root`` and ``cache_dir`` against the folder it was launched from, which Hydra
-    records as ``hydra.runtime.cwd`` in ``.hydra/hydra.yaml``; without it, the current folder is used.
-
-    Raises:
-        FileNotFoundError: naming the missing config, or the data root of non-synthetic data.
-    """
-    run_dir = Path(run_dir)
-    path = run_dir / ".hydra" / "config.yaml"
-    if not path.is_file():
-        raise FileNotFoundError(f"{run_dir} has no {path.relative_to(run_dir)}: cannot rebuild its data")
-    cfg = OmegaConf.load(path)
-    hydra_yaml = run_dir / ".hydra" / "hydra.yaml"
-    launch = (
-        OmegaConf.select(OmegaConf.load(hydra_yaml), "hydra.runtime.cwd") if hydra_yaml.is_file() else None
-    )
-    base = Path(launch) if launch else Path.cwd()
-    for key in ("data.root", "cache_dir"):
-        value = Path(str(OmegaConf.select(cfg, key)))
-        OmegaConf.update(cfg, key, str(value if value.is_absolute() else base / value))
-    OmegaConf.update(cfg, "output_dir", str(run_dir))
-    OmegaConf.update(cfg, "progress", False)
-    if cfg.data.generate is None and not Path(cfg.data.root).is_dir():
-        raise FileNotFoundError(f"the data of {run_dir} is not at data.root={cfg.data.root} (from {path})")
-    return cfg
 
 
 def test_batch_loader() -> LoadTestBatches:
