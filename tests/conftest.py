@@ -5,4 +5,5 @@ pytest_plugins = [
     "tests.data.cy101.fixtures",
     "tests.data.cereal.fixtures",
     "tests.data.bottles.fixtures",
+    "tests.data.scenes.fixtures",
 ]

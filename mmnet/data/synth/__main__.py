@@ -3,6 +3,8 @@
 ``python -m mmnet.data.synth cereal --out DIR [--subjects 8] [--recordings-per-subject 6] [--seed 0]``
 
 ``python -m mmnet.data.synth bottles --out DIR [--trials 20] [--seed 0] [--contents pill,..] [--actions ..]``
+
+``python -m mmnet.data.synth scenes --out DIR [--scenes 180] [--seed 0]``
 """
 
 from __future__ import annotations
@@ -20,6 +22,9 @@ from mmnet.data.cy101.behaviors import behavior
 from mmnet.data.cy101.synth.generate import ExploreSettings, generate
 from mmnet.data.cy101.synth.objects import PROTOTYPES
 from mmnet.data.medicines import CONTENTS
+from mmnet.data.scenes.layout import load_scenes
+from mmnet.data.scenes.synth.generate import SceneSettings
+from mmnet.data.scenes.synth.generate import generate as generate_scenes
 
 
 def _explore(args: argparse.Namespace) -> None:
@@ -78,6 +83,21 @@ def _bottles(args: argparse.Namespace) -> None:
     print(f"total {time.perf_counter() - started:.1f} s -> {args.out}")
 
 
+def _scenes(args: argparse.Namespace) -> None:
+    settings = SceneSettings(seed=args.seed, scenes=args.scenes)
+    started = time.perf_counter()
+    written = generate_scenes(args.out, settings, workers=args.workers, progress=not args.quiet)
+    scenes, instructions, _ = load_scenes(args.out)
+    if written:
+        new = sum(file.endswith(".json") for file in written)
+        sound = sum(i.sound for i in instructions) / max(len(instructions), 1)
+        print(f"{new} scenes written; {len(instructions)} instructions about {len(scenes)} scenes")
+        print(f"{sound:.0%} of the instructions need sound (the bottle's content or weight)")
+    else:
+        print(f"{args.out}: already complete for these settings")
+    print(f"total {time.perf_counter() - started:.1f} s -> {args.out}")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m mmnet.data.synth", description=__doc__)
     sub = parser.add_subparsers(dest="dataset", required=True)
@@ -109,9 +129,15 @@ def main(argv: list[str] | None = None) -> int:
     bottles.add_argument("--actions", default="", help="comma-separated subset of yaw, roll, pitch, shake")
     bottles.add_argument("--workers", type=int, default=0, help="processes (default: one per core)")
     bottles.add_argument("--quiet", action="store_true", help="no progress bar")
+    scenes = sub.add_parser("scenes", help="sorting scenes: table images from above, boxes, instructions")
+    scenes.add_argument("--out", required=True, help="dataset root to write")
+    scenes.add_argument("--scenes", type=int, default=180)
+    scenes.add_argument("--seed", type=int, default=0)
+    scenes.add_argument("--workers", type=int, default=0, help="processes (default: one per core)")
+    scenes.add_argument("--quiet", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     try:
-        {"explore": _explore, "cereal": _cereal, "bottles": _bottles}[args.dataset](args)
+        {"explore": _explore, "cereal": _cereal, "bottles": _bottles, "scenes": _scenes}[args.dataset](args)
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

@@ -1,0 +1,1 @@
+"""The synthetic tabletop scenes generator (`mmnet.data.scenes.synth.generate`)."""
