@@ -263,6 +263,63 @@ class ContentsModelConfig:
     width: float = 1.0
 
 
+# --- sort: tabletop scenes and instructions, the grounding model -----------------------------------
+
+
+@dataclass
+class SceneSynthConfig:
+    """Settings of the synthetic scenes generator (`mmnet.data.scenes.synth.generate`)."""
+
+    seed: int = 0
+    scenes: int = 180
+
+
+@dataclass
+class SceneFeaturesConfig:
+    """``image_size``: the grounding model's input ``[width, height]`` in pixels (multiples of 32); the
+    640 x 480 camera images are resized to it once (area interpolation)."""
+
+    image_size: list[int] = field(default_factory=lambda: [256, 192])
+
+
+@dataclass
+class SceneDataConfig(BaseDataConfig):
+    """A sorting scenes dataset (scenes layout): images, object boxes, instructions.
+
+    ``batch_size`` counts scenes; ``expressions_per_scene`` instruction parts are drawn from a training
+    scene each time it is seen; ``augment`` flips training scenes (left-right, swapping the words left
+    and right, and top-bottom).
+    """
+
+    layout: str = "scenes"
+    generate: SceneSynthConfig | None = None
+    features: SceneFeaturesConfig = field(default_factory=SceneFeaturesConfig)
+    batch_size: int = 8
+    expressions_per_scene: int = 8
+    augment: bool = True
+
+
+@dataclass
+class GroundingModelConfig:
+    """The one-stage grounding model (`mmnet.models.grounding.GroundingModel`): the Darknet-style
+    backbone's ``widths`` (stem and four stages) and residual ``blocks`` per stage, the Bi-GRU's
+    ``text_hidden`` units per direction, the ``fusion`` channels of its three levels, the ``head``'s
+    channels, ``anchors`` shapes fitted by k-means on the training boxes, the regression's weight in the
+    loss (``box_weight``), and which boxes count as candidates of a sound expression: probability at least
+    ``candidate_ratio`` times the best, after non-maximum suppression at ``candidate_iou``."""
+
+    name: str = "grounding"
+    widths: list[int] = field(default_factory=lambda: [16, 32, 64, 128, 256])
+    blocks: list[int] = field(default_factory=lambda: [1, 2, 2, 2])
+    text_hidden: int = 128
+    fusion: list[int] = field(default_factory=lambda: [128, 128, 64])
+    head: int = 128
+    anchors: int = 3
+    box_weight: float = 1.0
+    candidate_ratio: float = 0.1
+    candidate_iou: float = 0.3
+
+
 # --- training-wide: cross-validation, optimiser, trainer, callbacks, eval, task, the top level -------
 
 
@@ -330,25 +387,33 @@ class EvalConfig:
 
 @dataclass
 class TaskConfig:
-    """The task family: ``categorize`` (exploration data), ``segment`` (cereal recordings) or
-    ``contents`` (bottle clips).
+    """The task family: ``categorize`` (exploration data), ``segment`` (cereal recordings), ``contents``
+    (bottle clips) or ``sort`` (scenes, instructions and bottle clips).
 
     ``label`` names a run within its model's folder (``outputs/<task>/<data>/<model>/<label>/``): the
     behavior for categorization, the feature setting for segmentation, action and target for contents.
+
+    ``sort`` only: ``contents_run`` is a finished ``task=contents`` run whose model listens to the bottles
+    (null: the job trains one first, composed with ``contents_overrides``, into ``<run>/contents/``);
+    ``stop_tolerance`` is how much validation success the early-stopping threshold may give up against
+    listening to every candidate bottle.
     """
 
     name: str = "categorize"
     label: str = "${behavior.name}"
+    contents_run: str | None = None
+    contents_overrides: list[str] = field(default_factory=list)
+    stop_tolerance: float = 0.01
 
 
 @dataclass
 class TrainConfig:
     """The top level. ``data`` and ``model`` differ by task family: each of their YAML files names its
     schema in its defaults list (``/exploration_schema@_here_``, ``/cereal_schema@_here_``,
-    ``/bottles_schema@_here_``, ``/classifier_schema@_here_``, ``/segmenter_schema@_here_``,
-    ``/contents_schema@_here_``), so their keys are checked too (`tests/test_config.py` fails on a YAML
-    that forgets it). ``behavior`` applies to exploration data only; ``action`` and ``target``
-    (``content`` or ``content_fill``) to bottle data.
+    ``/bottles_schema@_here_``, ``/scenes_schema@_here_``, ``/classifier_schema@_here_``,
+    ``/segmenter_schema@_here_``, ``/contents_schema@_here_``, ``/grounding_schema@_here_``), so their
+    keys are checked too (`tests/test_config.py` fails on a YAML that forgets it). ``behavior`` applies
+    to exploration data only; ``action`` and ``target`` (``content`` or ``content_fill``) to bottle data.
     """
 
     task: TaskConfig = field(default_factory=TaskConfig)
@@ -391,6 +456,8 @@ SCHEMAS: dict[str, type] = {
     "segmenter_schema": SegmentModelConfig,
     "bottles_schema": BottleDataConfig,
     "contents_schema": ContentsModelConfig,
+    "scenes_schema": SceneDataConfig,
+    "grounding_schema": GroundingModelConfig,
 }
 """ConfigStore name -> schema. All are stored at the ConfigStore's root, in no config group, so that no
 group's ``--help`` choices list them; a YAML in a group includes its schema with an absolute path into

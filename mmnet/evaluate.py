@@ -3,7 +3,7 @@
 ``python evaluate.py run_dir=DIR`` calls it. Each ``results.json`` names the task family that wrote it
 (``task``; runs written before it did are categorization runs), and each family present under
 ``run_dir`` writes its own files: `mmnet.tasks.categorize.report`, `mmnet.tasks.segment.report`,
-`mmnet.tasks.contents.report`.
+`mmnet.tasks.contents.report`, `mmnet.tasks.sort.report`.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ from mmnet.report.runs import task_of
 from mmnet.tasks.categorize.report import LoadTestBatches, categorize_report
 from mmnet.tasks.contents.report import contents_report
 from mmnet.tasks.segment.report import segment_report
+from mmnet.tasks.sort.report import sort_report
 
 
 def evaluate(cfg: DictConfig, load_batches: LoadTestBatches | None = None) -> dict[str, Path]:
@@ -42,6 +43,7 @@ def evaluate(cfg: DictConfig, load_batches: LoadTestBatches | None = None) -> di
         "categorize": lambda: categorize_report(root, out, cfg.get("ablation", True), load_batches),
         "segment": lambda: segment_report(root, out),
         "contents": lambda: contents_report(root, out),
+        "sort": lambda: sort_report(root, out),
     }
     if not families:
         raise FileNotFoundError(f"no results.json at or under {root}: is it a finished run or sweep?")

@@ -19,8 +19,9 @@ from mmnet.tasks.categorize.job import CategorizeJob
 from mmnet.tasks.contents.job import ContentsJob
 from mmnet.tasks.folds import cross_validate
 from mmnet.tasks.segment.job import SegmentJob
+from mmnet.tasks.sort.job import SortJob
 
-JOBS = {"categorize": CategorizeJob, "segment": SegmentJob, "contents": ContentsJob}
+JOBS = {"categorize": CategorizeJob, "segment": SegmentJob, "contents": ContentsJob, "sort": SortJob}
 """task.name -> the family's job."""
 
 
