@@ -12,6 +12,7 @@ defaults:
   - task: categorize   # after the groups it may override (task=segment picks cereal data and HMMs)
   - _self_
   - experiment: null
+  - optional experiment_for@_global_: ${task}_${experiment}   # an experiment's part for one task family
 
 seed: 0
 cache_dir: .cache/features   # preprocessed features, reused across runs

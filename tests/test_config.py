@@ -25,10 +25,11 @@ FAMILY_SCHEMAS = {
     "categorize": (schemas.ExplorationDataConfig, schemas.ClassifierModelConfig),
     "segment": (schemas.CerealDataConfig, schemas.SegmentModelConfig),
     "contents": (schemas.BottleDataConfig, schemas.ContentsModelConfig),
+    "sort": (schemas.SceneDataConfig, schemas.GroundingModelConfig),
 }
 """task family -> the schemas of its ``data`` and ``model``."""
 
-DATA_FAMILY = {"cy101": "categorize", "cereal": "segment", "bottles": "contents"}
+DATA_FAMILY = {"cy101": "categorize", "cereal": "segment", "bottles": "contents", "scenes": "sort"}
 """A data YAML's family by its file name's prefix (``cereal_synth`` -> ``cereal``)."""
 
 MODEL_FAMILY = {
@@ -41,6 +42,7 @@ MODEL_FAMILY = {
     "ctc": "segment",
     "bigru": "contents",
     "vggish": "contents",
+    "grounding": "sort",
 }
 
 GROUP_FAMILY = {"action": "contents"}
@@ -56,11 +58,14 @@ def _options(group: str, conf: Path = CONF) -> list[str]:
 
 
 def _groups(conf: Path = CONF) -> list[str]:
-    """Every config group of the train job: the folders under conf/ that hold YAMLs, Hydra's own aside."""
+    """Every config group of the train job: the folders under conf/ that hold YAMLs, Hydra's own aside,
+    and ``experiment_for`` (an experiment's part for one family, which the experiment picks)."""
     return sorted(
         str(d.relative_to(conf))
         for d in conf.rglob("*")
-        if d.is_dir() and any(d.glob("*.yaml")) and d.relative_to(conf).parts[0] != "hydra"
+        if d.is_dir()
+        and any(d.glob("*.yaml"))
+        and d.relative_to(conf).parts[0] not in ("hydra", "experiment_for")
     )
 
 
@@ -132,6 +137,16 @@ def test_every_option_composes_typed_by_its_schema(group, option):
     if group in ("data", "model"):
         assert cfg[group].name == option  # the file was picked, not the task's default
     assert schema_problems(cfg) == []
+
+
+@pytest.mark.parametrize("family", sorted(FAMILY_SCHEMAS))
+def test_the_smoke_experiment_composes_for_every_family(family):
+    cfg = _compose([f"task={family}", "experiment=smoke"])
+    assert (cfg.task.name, list(cfg.cv.folds), cfg.trainer.max_epochs) == (family, [0], 2)
+    assert schema_problems(cfg) == []
+    family_part = CONF / "experiment_for" / f"{family}_smoke.yaml"
+    if family_part.is_file():  # the family's own small data
+        assert "smoke" in cfg.data.root
 
 
 def test_evaluate_config_is_typed_by_its_schema():

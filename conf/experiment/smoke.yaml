@@ -1,12 +1,9 @@
 # @package _global_
-# A one-minute end-to-end check: a small synthetic set (1 execution per object), the short hold
-# behavior, fold 0, two epochs.
+# A one-minute end-to-end check of any task family: fold 0, two epochs, the short hold behavior (where
+# the family has behaviors), and the family's small synthetic set (conf/experiment_for/<task>_smoke.yaml:
+# categorize takes 1 execution per object; sort 24 scenes and a small bottle set).
 defaults:
   - override /behavior: hold
-data:
-  root: data/cy101_smoke
-  generate:
-    trials: 1
 cv:
   folds: [0]
 trainer:
