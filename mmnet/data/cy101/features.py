@@ -2,7 +2,9 @@
 
 - Video: as many equally spaced frames as the behavior's mean frame count, resized to 120x90, RGB uint8.
 - Audio: log-mel spectrogram (librosa; 60 bands, FFT window 1024, hop 512) and its delta (librosa's
-  default settings) as a second channel, interpolated to 5 audio frames per video frame.
+  default settings, a 9-frame Savitzky-Golay window with ``mode="interp"``, as the paper says; `delta`
+  gives the rule for recordings of fewer than 9 frames) as a second channel, interpolated to 5 audio
+  frames per video frame.
 - Haptic: each joint's torque interpolated to 50 Hz over the behavior's duration, which gives 5 haptic
   frames per video frame at 10 fps.
 """
@@ -18,7 +20,7 @@ import numpy as np
 from mmnet.data.cy101.behaviors import VIDEO_RATE_HZ
 from mmnet.data.cy101.layout import Recording, read_audio, read_frame, read_torques
 
-FEATURE_VERSION = 3
+FEATURE_VERSION = 4
 """Bump when a change of this module changes what it computes: the cache key includes it."""
 
 
@@ -97,10 +99,24 @@ def log_mel_delta(
         y=samples, sr=rate_hz, n_fft=settings.n_fft, hop_length=settings.hop_length, n_mels=settings.n_mels
     )
     log_mel = librosa.power_to_db(mel)
-    delta = (
-        librosa.feature.delta(log_mel, mode="nearest") if log_mel.shape[1] >= 3 else np.zeros_like(log_mel)
-    )
-    return resample_last_axis(np.stack([log_mel, delta]), n_steps).astype(np.float32)
+    return resample_last_axis(np.stack([log_mel, delta(log_mel)]), n_steps).astype(np.float32)
+
+
+DELTA_WIDTH = 9
+"""librosa's default delta window (frames)."""
+
+
+def delta(log_mel: np.ndarray) -> np.ndarray:
+    """The delta of ``[n_mels, T]`` over time with librosa's defaults (``width=9``, ``mode="interp"``).
+
+    ``interp`` fits its window inside the recording, so it needs ``T >= width``: a recording of 3-8
+    frames (35-93 ms at 44.1 kHz with a 512 hop) gets the widest odd window that fits (``T`` or ``T - 1``
+    frames), still ``interp``; one of fewer than 3 frames has no slope to fit and gets zeros.
+    """
+    n = log_mel.shape[1]
+    if n < 3:
+        return np.zeros_like(log_mel)
+    return librosa.feature.delta(log_mel, width=min(DELTA_WIDTH, n if n % 2 else n - 1), mode="interp")
 
 
 def warm_up(settings: ExplorationFeatures) -> None:

@@ -12,6 +12,7 @@ from mmnet.data.cy101.behaviors import behavior
 from mmnet.data.cy101.cache import FeatureCache
 from mmnet.data.cy101.features import (
     ExplorationFeatures,
+    delta,
     equally_spaced,
     haptic,
     log_mel_delta,
@@ -25,6 +26,16 @@ def test_equally_spaced_frames():
     assert equally_spaced(3, 5).tolist() == [0, 0, 1, 2, 2]
     with pytest.raises(ValueError, match="no frames"):
         equally_spaced(0, 3)
+
+
+def test_delta_is_librosas_default_and_fits_short_recordings():
+    rng = np.random.default_rng(0)
+    long, short, tiny = rng.normal(size=(60, 40)), rng.normal(size=(60, 6)), rng.normal(size=(60, 2))
+    np.testing.assert_array_equal(delta(long), librosa.feature.delta(long))  # width 9, mode "interp"
+    np.testing.assert_array_equal(delta(short), librosa.feature.delta(short, width=5, mode="interp"))
+    ramp = np.tile(np.arange(7.0), (3, 1))
+    np.testing.assert_allclose(delta(ramp), np.ones((3, 7)), atol=1e-9)  # interp fits the edges too
+    assert not delta(tiny).any()
 
 
 def test_log_mel_peaks_at_the_tone_and_its_delta_is_flat():
