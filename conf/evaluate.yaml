@@ -5,6 +5,8 @@ defaults:
 
 run_dir: ???        # a run folder (with results.json) or a sweep folder holding many
 ablation: true      # multimodal runs: accuracy with each modality removed (needs checkpoints and data)
+eval:
+  example: null     # OBJECT/EXEC whose category estimates over time are plotted (Fig. 7); null: the first
 
 hydra:
   run:

@@ -438,11 +438,21 @@ class TrainConfig:
 
 
 @dataclass
+class EvaluateExampleConfig:
+    """``example``: the test example ``OBJECT/EXEC`` whose category estimates over time the report plots
+    (paper 002's Fig. 7); null: each run's first test example."""
+
+    example: str | None = None
+
+
+@dataclass
 class EvaluateConfig:
-    """``conf/evaluate.yaml``: the run or sweep to report on, and whether to run the modality ablation."""
+    """``conf/evaluate.yaml``: the run or sweep to report on, whether to run the modality ablation, and the
+    example of the estimates-over-time plots."""
 
     run_dir: str = MISSING
     ablation: bool = True
+    eval: EvaluateExampleConfig = field(default_factory=EvaluateExampleConfig)
 
 
 # --- registration ------------------------------------------------------------------------------------

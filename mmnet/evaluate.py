@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from mmnet.report.runs import task_of
 from mmnet.tasks.categorize.report import LoadTestBatches, categorize_report
@@ -23,8 +23,9 @@ def evaluate(cfg: DictConfig, load_batches: LoadTestBatches | None = None) -> di
     """Write the report of the run or sweep ``cfg.run_dir`` into ``<run_dir>/report/``.
 
     Args:
-        cfg: ``run_dir`` (a run folder or a sweep of them) and ``ablation`` (run the modality ablation of
-            multimodal categorization runs whose checkpoints exist).
+        cfg: ``run_dir`` (a run folder or a sweep of them), ``ablation`` (run the modality ablation of
+            multimodal categorization runs whose checkpoints exist) and ``eval.example`` (the test
+            example ``OBJECT/EXEC`` of the categorization runs' Fig. 7; null: the first).
         load_batches: ``(run_dir, fold) -> test batches`` for the ablation (default: rebuilt from each
             run's config and data).
 
@@ -40,7 +41,9 @@ def evaluate(cfg: DictConfig, load_batches: LoadTestBatches | None = None) -> di
         raise FileNotFoundError(f"run folder {root} does not exist")
     families = {task_of(p) for p in root.rglob("results.json")}
     reports = {
-        "categorize": lambda: categorize_report(root, out, cfg.get("ablation", True), load_batches),
+        "categorize": lambda: categorize_report(
+            root, out, cfg.get("ablation", True), load_batches, OmegaConf.select(cfg, "eval.example")
+        ),
         "segment": lambda: segment_report(root, out),
         "contents": lambda: contents_report(root, out),
         "sort": lambda: sort_report(root, out),

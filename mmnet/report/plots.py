@@ -86,6 +86,45 @@ def accuracy_over_time_figure(
     return fig
 
 
+def estimates_over_time_figure(
+    time_s: Sequence[float],
+    probs: np.ndarray,
+    classes: Sequence[str],
+    true_class: int,
+    k: int = 5,
+    title: str = "",
+) -> Figure:
+    """Paper 002's Fig. 7: the category probabilities of one example as the interaction goes on, for the
+    ``k`` categories that reach the highest probability (the true one always among them, drawn bold).
+
+    Args:
+        time_s: ``[S]`` interaction times (s) of the estimates.
+        probs: ``[S, C]`` the probabilities after each time.
+        classes: the ``C`` category names.
+        true_class: the example's category.
+    """
+    probs = np.asarray(probs)
+    order = [int(c) for c in np.argsort(-probs.max(0))]
+    shown = [true_class] + [c for c in order if c != true_class][: k - 1]
+    fig = Figure(figsize=(5.5, 3.5), layout="constrained")
+    ax = fig.subplots()
+    for c in shown:
+        width = 2.5 if c == true_class else 1.2
+        ax.plot(
+            time_s,
+            probs[:, c],
+            marker=".",
+            linewidth=width,
+            label=classes[c] + (" (true)" if c == true_class else ""),
+        )
+    ax.set_ylim(0.0, 1.0)
+    ax.set_xlabel("interaction time (s)")
+    ax.set_ylabel("probability")
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=7)
+    return fig
+
+
 def timeline_figure(
     recordings: Sequence[tuple[str, np.ndarray, np.ndarray]],
     classes: Sequence[str],

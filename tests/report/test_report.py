@@ -128,6 +128,7 @@ def test_report_writes_every_file_of_a_sweep(fake_sweep, caplog):
         "accuracy_over_time.csv",
         "combined_behaviors.md",
         "combined_behaviors.csv",
+        *(f"estimates_{b}_{m}.png" for b, m in SWEEP),
     }
     assert set(written) == expected
     for name in expected:
@@ -146,6 +147,22 @@ def test_report_writes_every_file_of_a_sweep(fake_sweep, caplog):
     assert float(csv_rows[2].split(",")[3]) == pytest.approx(mean, abs=1e-3)
     combined = (report / "combined_behaviors.md").read_text()
     assert "| vision | hold, tap | 24 |" in combined
+
+
+def test_the_estimates_example_is_found_by_object_and_execution(fake_sweep):
+    from mmnet.tasks.categorize.report import example_of
+
+    run = next(r for r in find_runs(fake_sweep) if (r.behavior, r.model) == ("tap", "fusion"))
+    predictions = {k: run.predictions(k) for k in run.folds}
+    assert example_of(predictions, None) == (0, 0)
+    fold, row = example_of(predictions, "can_1/2")
+    assert (fold, predictions[fold]["objects"][row], predictions[fold]["executions"][row]) == (1, "can_1", 2)
+    with pytest.raises(ValueError, match=r"eval.example='can_9/1'.*OBJECT/EXEC such as \['ball_0/1'"):
+        example_of(predictions, "can_9/1")
+    written = evaluate(
+        OmegaConf.create({"run_dir": str(fake_sweep), "ablation": False, "eval": {"example": "can_1/2"}})
+    )
+    assert written["estimates_tap_fusion.png"].stat().st_size > 0
 
 
 def test_accuracy_over_time_csv_matches_a_direct_count(fake_sweep):

@@ -23,7 +23,12 @@ from omegaconf import DictConfig
 from mmnet import files
 from mmnet.report.combine import Combined, combine_behaviors
 from mmnet.report.over_time import Curve, accuracy_over_time, curves_csv
-from mmnet.report.plots import accuracy_over_time_figure, confusion_figure, fscore_figure
+from mmnet.report.plots import (
+    accuracy_over_time_figure,
+    confusion_figure,
+    estimates_over_time_figure,
+    fscore_figure,
+)
 from mmnet.report.runs import Run, behavior_key, find_runs, labels_of, run_data_config
 from mmnet.report.tables import metric_table
 from mmnet.tasks.categorize.ablation import AblationRow, modality_ablation
@@ -158,6 +163,51 @@ def _time_curves(runs: list[Run], predictions: dict[Path, dict[int, dict] | None
     }
 
 
+def example_of(predictions: dict[int, dict], example: str | None) -> tuple[int, int]:
+    """The (fold, row) of the test example ``OBJECT/EXEC`` (``basket_cylinder/3``), or the first fold's first
+    example when ``example`` is None.
+
+    Raises:
+        ValueError: naming the example and some that exist, when no fold tested it.
+    """
+    if example is None:
+        return min(predictions), 0
+    obj, _, execution = example.rpartition("/")
+    for fold, p in sorted(predictions.items()):
+        for row, (o, e) in enumerate(zip(p["objects"], p["executions"], strict=True)):
+            if o == obj and str(e) == execution:
+                return fold, row
+    first = next(iter(predictions.values()))
+    some = [f"{o}/{e}" for o, e in zip(first["objects"][:3], first["executions"][:3], strict=True)]
+    raise ValueError(f"eval.example={example!r}: no fold tested it; expected OBJECT/EXEC such as {some}")
+
+
+def _estimates_plots(
+    runs: list[Run], predictions: dict[Path, dict[int, dict] | None], out: Path, example: str | None
+) -> dict[str, Path]:
+    """Fig. 7 per run: one test example's category probabilities over the interaction."""
+    written = {}
+    for r in runs:
+        fold_predictions = predictions[r.path]
+        if fold_predictions is None or "probs_over_time" not in next(iter(fold_predictions.values())):
+            continue
+        fold, row = example_of(fold_predictions, example)
+        p = fold_predictions[fold]
+        name = f"estimates_{_slug(r.behavior)}_{_slug(r.label)}.png"
+        title = (
+            f"{r.label} on {r.behavior}: {p['objects'][row]}, execution {p['executions'][row]} (fold {fold})"
+        )
+        fig = estimates_over_time_figure(
+            p["time_s"].numpy(),
+            p["probs_over_time"][row].numpy(),
+            p["classes"],
+            int(p["labels"][row]),
+            title=title,
+        )
+        written[name] = files.save_figure(fig, out / name)
+    return written
+
+
 def _combined(runs: list[Run], predictions: dict[Path, dict[int, dict] | None], out: Path) -> dict:
     rows: list[tuple[str, Combined, tuple[str, float]]] = []
     by_label: dict[str, list[Run]] = defaultdict(list)
@@ -245,7 +295,11 @@ def _ablations(runs: list[Run], out: Path, load_batches: LoadTestBatches) -> dic
 
 
 def categorize_report(
-    root: Path, out: Path, ablation: bool = True, load_batches: LoadTestBatches | None = None
+    root: Path,
+    out: Path,
+    ablation: bool = True,
+    load_batches: LoadTestBatches | None = None,
+    example: str | None = None,
 ):
     """Write the categorization files of the runs at or under ``root`` into ``out``.
 
@@ -255,11 +309,13 @@ def categorize_report(
         ablation: run the modality ablation of multimodal runs whose checkpoints exist.
         load_batches: ``(run_dir, fold) -> test batches`` for the ablation; default
             :func:`test_batch_loader`, which rebuilds them from each run's config and data.
+        example: the test example of the Fig. 7 plots, ``OBJECT/EXEC``; None: each run's first.
 
     Returns:
         ``(written, table)``: file name -> path of every file written (``accuracy_table.{md,csv}``,
         ``macro_f1_table.{md,csv}``, ``fscore_<behavior>.png``, ``confusion_<behavior>_<model>.png``,
-        ``accuracy_over_time.{png,csv}``, and where they apply ``combined_behaviors.{md,csv}`` and
+        ``accuracy_over_time.{png,csv}``, ``estimates_<behavior>_<model>.png`` (Fig. 7), and where they
+        apply ``combined_behaviors.{md,csv}`` and
         ``modality_ablation.{md,csv}``), and the accuracy table in Markdown.
     """
     runs = find_runs(root)
@@ -272,6 +328,7 @@ def categorize_report(
     written |= _confusion_plots(runs, out)
     predictions = {r.path: _predictions(r) for r in runs}
     written |= _time_curves(runs, predictions, out)
+    written |= _estimates_plots(runs, predictions, out, example)
     written |= _combined(runs, predictions, out)
     if ablation:
         written |= _ablations(runs, out, load_batches or test_batch_loader())
