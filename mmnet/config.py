@@ -139,12 +139,16 @@ class CerealFeaturesConfig:
 
 @dataclass
 class CerealDataConfig(BaseDataConfig):
-    """A 'making cereal' dataset (cereal layout): recordings of subjects, audio + object poses + labels."""
+    """A 'making cereal' dataset (cereal layout): recordings of subjects, audio + object poses + labels.
+
+    ``labels``: ``all`` (the 6 sub-actions and garbage) or ``pour`` (the paper's Table III: pour milk,
+    pour cereals, and every other frame garbage)."""
 
     layout: str = "cereal"
     generate: CerealSynthConfig | None = None
     features: CerealFeaturesConfig = field(default_factory=CerealFeaturesConfig)
     batch_size: int = 4
+    labels: str = "all"
 
 
 @dataclass

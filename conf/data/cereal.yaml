@@ -8,6 +8,7 @@ layout: cereal
 root: ???
 on_bad: error
 generate: null
+labels: all        # all: 6 sub-actions + garbage; pour: the paper's Table III (pour milk, pour cereals, garbage)
 features:
   audio_coefficients: 5
   pose: d

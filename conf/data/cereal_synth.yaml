@@ -12,6 +12,7 @@ generate:
   seed: 0
   subjects: 8
   recordings_per_subject: 6
+labels: all        # all: 6 sub-actions + garbage; pour: the paper's Table III (pour milk, pour cereals, garbage)
 features:
   audio_coefficients: 5   # the paper's a[1..5]
   pose: d                 # d | d+theta | d+d_theta | d+theta+d_theta

@@ -17,7 +17,7 @@ size, modification time) that makes it stale when they change.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +25,7 @@ import numpy as np
 from mmnet.data.cereal.htk_mfcc import HTKMFCCSettings, frame_times, htk_mfcc
 from mmnet.data.cereal.layout import (
     CLASSES,
+    GARBAGE,
     CerealRecording,
     frame_labels,
     read_audio,
@@ -171,7 +172,14 @@ def _from_arrays(z) -> RecordingFeatures:
     )
 
 
-def label_counts(recordings: list[RecordingFeatures]) -> dict[str, int]:
-    """Frames per class over ``recordings``."""
-    counts = np.bincount(np.concatenate([r.labels for r in recordings]), minlength=len(CLASSES))
-    return dict(zip(CLASSES, counts.tolist(), strict=True))
+def label_counts(recordings: list[RecordingFeatures], classes: tuple[str, ...] = CLASSES) -> dict[str, int]:
+    """Frames per class (of ``classes``, the recordings' label order) over ``recordings``."""
+    counts = np.bincount(np.concatenate([r.labels for r in recordings]), minlength=len(classes))
+    return dict(zip(classes, counts.tolist(), strict=True))
+
+
+def relabelled(recording: RecordingFeatures, classes: tuple[str, ...]) -> RecordingFeatures:
+    """``recording`` with its frame labels (of `CLASSES`) mapped onto ``classes``, which must hold
+    garbage: a label not among them becomes garbage."""
+    mapping = np.array([classes.index(c) if c in classes else classes.index(GARBAGE) for c in CLASSES])
+    return replace(recording, labels=mapping[recording.labels])

@@ -51,6 +51,9 @@ SUB_ACTIONS = (
 )
 GARBAGE = "garbage"
 CLASSES = SUB_ACTIONS + (GARBAGE,)
+LABEL_SETS: dict[str, tuple[str, ...]] = {"all": CLASSES, "pour": ("pour milk", "pour cereals", GARBAGE)}
+"""``data.labels``: the 6 sub-actions and garbage, or the paper's 3-class problem of its Table III (pour
+milk, pour cereals, and everything else as garbage)."""
 ROLES = ("cereal", "cup", "milk")
 ACTION_PAIR: dict[str, tuple[str, str]] = {
     "open milk box": ("cup", "milk"),

@@ -10,9 +10,9 @@ from pathlib import Path
 from omegaconf import DictConfig
 from rich.progress import track
 
-from mmnet.data.cereal.features import CerealFeatureCache, RecordingFeatures, label_counts
+from mmnet.data.cereal.features import CerealFeatureCache, RecordingFeatures, label_counts, relabelled
 from mmnet.data.cereal.htk_mfcc import HTKMFCCSettings
-from mmnet.data.cereal.layout import CLASSES, GARBAGE, find_recordings, validate
+from mmnet.data.cereal.layout import CLASSES, GARBAGE, LABEL_SETS, find_recordings, validate
 from mmnet.data.generation import generates
 from mmnet.data.problems import Problem
 from mmnet.data.splits import Fold, group_folds, random_splits, select_folds
@@ -66,6 +66,10 @@ def prepare_cereal(cfg: DictConfig) -> PreparedCereal:
     """Generate (synthetic data), read, validate, featurise and fold the configured cereal dataset."""
     if cfg.data.layout != "cereal":
         raise ValueError(f"task=segment reads the cereal layout, but data.layout={cfg.data.layout!r}")
+    labels = cfg.data.get("labels", "all")
+    if labels not in LABEL_SETS:
+        raise ValueError(f"data.labels={labels!r}: expected one of {sorted(LABEL_SETS)}")
+    classes = LABEL_SETS[labels]
     if generates(cfg.data):
         _ensure_synthetic(cfg)
     root = Path(cfg.data.root)
@@ -80,8 +84,10 @@ def prepare_cereal(cfg: DictConfig) -> PreparedCereal:
             sorted(recordings, key=lambda r: r.id), description="cereal features", disable=not cfg.progress
         )
     ]
-    log.info("%d recordings, frames per class: %s", len(features), label_counts(features))
-    return PreparedCereal(features, folds_for(cfg, features), list(problems))
+    if classes != CLASSES:
+        features = [relabelled(f, classes) for f in features]
+    log.info("%d recordings, frames per class: %s", len(features), label_counts(features, classes))
+    return PreparedCereal(features, folds_for(cfg, features), list(problems), classes)
 
 
 def summary(data: PreparedCereal) -> dict:
@@ -90,7 +96,7 @@ def summary(data: PreparedCereal) -> dict:
         "recordings": len(data.recordings),
         "subjects": sorted({r.subject for r in data.recordings}),
         "classes": list(data.classes),
-        "frames_per_class": label_counts(data.recordings),
+        "frames_per_class": label_counts(data.recordings, data.classes),
         "duration_s": float(sum(r.times_s[-1] - r.times_s[0] for r in data.recordings)),
         "folds": [
             {

@@ -143,16 +143,21 @@ def label_segments(labels: np.ndarray) -> list[tuple[int, int, int]]:
 
 
 def training_segments(
-    recordings: list[RecordingFeatures], spec: ViewSpec, scaler: FrameScalers, min_frames: int = 3
+    recordings: list[RecordingFeatures],
+    spec: ViewSpec,
+    scaler: FrameScalers,
+    min_frames: int = 3,
+    classes: tuple[str, ...] = CLASSES,
 ) -> dict[int, list[np.ndarray]]:
-    """Per class index, the ``[T_i, D]`` sequences of its labelled segments (one per pair view).
+    """Per class index (of ``classes``, the recordings' label order), the ``[T_i, D]`` sequences of its
+    labelled segments (one per pair view).
 
     Segments shorter than ``min_frames`` (a state per frame of a 3-state left-to-right model) are left out.
     """
-    out: dict[int, list[np.ndarray]] = {c: [] for c in range(len(CLASSES))}
+    out: dict[int, list[np.ndarray]] = {c: [] for c in range(len(classes))}
     for recording in recordings:
-        per_label = {label: views(recording, spec, scaler, label) for label in CLASSES}
+        per_label = {label: views(recording, spec, scaler, label) for label in classes}
         for c, start, end in label_segments(recording.labels):
             if end - start >= min_frames:
-                out[c].extend(v[start:end] for v in per_label[CLASSES[c]])
+                out[c].extend(v[start:end] for v in per_label[classes[c]])
     return out

@@ -59,7 +59,7 @@ class LabelHMMs:
         Raises:
             ValueError: naming a class with no training segment of at least 3 frames.
         """
-        segments = training_segments(recordings, spec, scaler, MIN_SEGMENT_FRAMES)
+        segments = training_segments(recordings, spec, scaler, MIN_SEGMENT_FRAMES, classes)
         models = []
         generator = torch.Generator().manual_seed(seed)
         for c in track(

@@ -35,7 +35,15 @@ from mmnet.tasks.segment import hmm, neural
 
 log = logging.getLogger(__name__)
 
-SCORES = ("frame_accuracy", "edit", "f1@10", "f1@25", "f1@50", "isolated_accuracy")
+SCORES = (
+    "frame_accuracy",
+    "edit",
+    "f1@10",
+    "f1@25",
+    "f1@50",
+    "isolated_accuracy",
+    "isolated_average_accuracy",
+)
 
 
 def view_spec(cfg: DictConfig) -> ViewSpec:
@@ -66,10 +74,13 @@ def segmentation_metrics(frames: list[dict], classes: tuple[str, ...], backgroun
 
 
 def isolated_metrics(isolated: dict, n_classes: int) -> dict:
-    """Accuracy and row-normalised confusion of the isolated (pre-segmented) classification."""
+    """Accuracy, the paper's average accuracy (the mean of the row-normalised confusion's diagonal over the
+    classes tested: Table I's 0.73) and the confusion of the isolated (pre-segmented) classification."""
     true, pred = np.asarray(isolated["true"]), np.asarray(isolated["pred"])
+    recalls = [float((pred[true == c] == c).mean()) for c in range(n_classes) if (true == c).any()]
     return {
         "isolated_accuracy": float((true == pred).mean()) if len(true) else float("nan"),
+        "isolated_average_accuracy": float(np.mean(recalls)) if recalls else float("nan"),
         "isolated_confusion": confusion(pred, true, n_classes).tolist(),
         "isolated_segments": int(len(true)),
     }
@@ -162,6 +173,7 @@ class SegmentJob:
             "model": cfg.model.name,
             "data": cfg.data.name,
             "modalities": list(cfg.model.modalities),
+            "cv": cfg.cv.kind,
             "features": OmegaConf.to_container(cfg.data.features),
         }
 

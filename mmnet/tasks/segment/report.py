@@ -5,6 +5,8 @@
 - ``isolated_per_class.{md,csv}`` and ``frame_per_class.{md,csv}``: per run, the diagonal of the
   row-normalised confusion (the paper's Tables II and III layout: rows settings, columns classes);
 - ``confusion_isolated_<run>.{md,png}`` (Table I) and ``confusion_frames_<run>.{md,png}`` (Table IV);
+- ``audio_coefficients.{md,csv,png}`` (Fig. 6): isolated accuracy against n of a[1..n], for runs that
+  differ only in ``data.features.audio_coefficients``;
 - ``timeline_<run>_fold<k>.png``: true and predicted segments of every test recording.
 
 It reads only what training wrote: ``results.json`` and ``fold<k>/predictions.pt``.
@@ -22,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from matplotlib.figure import Figure
 from omegaconf import OmegaConf
 
 from mmnet import files
@@ -42,6 +45,7 @@ SHORT = {
 """The paper's column abbreviations (N: the null/garbage class)."""
 SCORES = (
     ("isolated_accuracy", "isolated acc. (%)", 100.0),
+    ("isolated_average_accuracy", "isolated avg. acc. (%)", 100.0),
     ("frame_accuracy", "frame acc. (%)", 100.0),
     ("edit", "edit", 1.0),
     ("f1@10", "F1@10", 1.0),
@@ -85,6 +89,10 @@ def _label(path: Path, results: dict) -> str:
         parts.append("grammar")
     if cfg is not None and OmegaConf.select(cfg, "model.supervision", default="frames") == "transcript":
         parts.append("transcript")
+    if len(results.get("classes", [])) == 3:
+        parts.append("3 classes")
+    if results.get("cv") == "random":
+        parts.append("random splits")
     return " ".join(p for p in parts if p)
 
 
@@ -115,8 +123,9 @@ def _summary(runs: list[SegmentRun]) -> tuple[str, str]:
     header = ["run", *(title for _, title, _ in SCORES)]
     lines = [
         "Segmentation runs, mean ± std over folds. Isolated: pre-segmented labelled segments classified by",
-        "the maximum forward likelihood (classical HMMs). Frames: 120 Hz frame labels of the continuous",
-        "decoding; edit and F1@k as the MS-TCN evaluation computes them, garbage as background.",
+        "the maximum forward likelihood (classical HMMs); the average accuracy is the paper's, the mean of",
+        "the row-normalised confusion's diagonal. Frames: 120 Hz frame labels of the continuous decoding;",
+        "edit and F1@k as the MS-TCN evaluation computes them, garbage as background.",
         "",
         "| " + " | ".join(header) + " |",
         "|---|" + "---:|" * len(SCORES),
@@ -169,6 +178,47 @@ def _confusion_markdown(matrix: np.ndarray, classes: list[str], title: str) -> s
     return "\n".join(lines) + "\n"
 
 
+def _coefficients(runs: list[SegmentRun], out: Path) -> dict[str, Path]:
+    """The paper's Fig. 6: isolated accuracy against the number n of audio coefficients a[1..n], for
+    every group of runs that differ only in n (``audio_coefficients.{md,csv,png}``)."""
+    groups: dict[str, list[tuple[int, SegmentRun]]] = {}
+    for r in runs:
+        n = r.results.get("features", {}).get("audio_coefficients")
+        if "audio" in r.results.get("modalities", []) and n is not None and "isolated_accuracy" in r.results:
+            groups.setdefault(re.sub(r"\ba\d+\b ?", "", r.label).strip(), []).append((int(n), r))
+    groups = {k: sorted(v, key=lambda item: item[0]) for k, v in groups.items() if len({n for n, _ in v}) > 1}
+    if not groups:
+        return {}
+    lines = [
+        "Isolated accuracy (%) against the number n of audio coefficients a[1..n] (Fig. 6), mean ± std.",
+        "",
+    ]
+    table = io.StringIO()
+    writer = csv.writer(table, lineterminator="\n")
+    writer.writerow(["runs", "n", "isolated_accuracy_mean", "isolated_accuracy_std", "average_accuracy_mean"])
+    fig = Figure(figsize=(5.5, 3.5), layout="constrained")
+    ax = fig.subplots()
+    for name, members in groups.items():
+        lines += [f"{name}:", "", "| n | isolated acc. (%) | isolated avg. acc. (%) |", "|---:|---:|---:|"]
+        for n, r in members:
+            accuracy, average = r.results["isolated_accuracy"], r.results.get("isolated_average_accuracy")
+            lines.append(f"| {n} | {_cell(accuracy, 100.0)} | {_cell(average, 100.0)} |")
+            writer.writerow([name, n, accuracy["mean"], accuracy["std"], average["mean"] if average else ""])
+        lines.append("")
+        ns = [n for n, _ in members]
+        means = np.array([100 * r.results["isolated_accuracy"]["mean"] for _, r in members])
+        stds = np.array([100 * r.results["isolated_accuracy"]["std"] for _, r in members])
+        ax.errorbar(ns, means, yerr=stds, marker="o", capsize=3, label=name)
+    ax.set_xlabel("audio coefficients n (a[1..n])")
+    ax.set_ylabel("isolated accuracy (%)")
+    ax.legend(fontsize=7)
+    return {
+        "audio_coefficients.md": files.write_text(out / "audio_coefficients.md", "\n".join(lines)),
+        "audio_coefficients.csv": files.write_text(out / "audio_coefficients.csv", table.getvalue()),
+        "audio_coefficients.png": files.save_figure(fig, out / "audio_coefficients.png"),
+    }
+
+
 def _timelines(run: SegmentRun, out: Path) -> dict[str, Path]:
     written = {}
     for k in run.folds:
@@ -207,6 +257,7 @@ def segment_report(root: Path, out: Path) -> tuple[dict[str, Path], str]:
         if tables is not None:
             written[f"{stem}.md"] = files.write_text(out / f"{stem}.md", tables[0])
             written[f"{stem}.csv"] = files.write_text(out / f"{stem}.csv", tables[1])
+    written |= _coefficients(runs, out)
     for r in runs:
         for key, kind in (("isolated_confusion", "isolated"), ("frame_confusion", "frames")):
             if key not in r.results:
