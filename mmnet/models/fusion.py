@@ -219,7 +219,9 @@ class LearnedFusion(_PerModalityHeads):
 
     Each modality's head gives ``n_classes`` scores; a missing modality's block of the concatenation
     (``n_modalities * n_classes``, 60 for the paper's 3 x 20) is zero. ``dropout`` acts on each
-    modality's features before its head.
+    modality's features before its head. ``depth`` hidden layers of ``width`` units (``Linear -> ReLU``)
+    before the last linear layer make the fusion an MLP (the paper's open question of how deep the fusion
+    should be); ``depth=0`` is the paper's.
     """
 
     def __init__(
@@ -228,9 +230,22 @@ class LearnedFusion(_PerModalityHeads):
         n_classes: int,
         dropout: float = 0.0,
         modality_dropout: float = 0.0,
+        depth: int = 0,
+        width: int = 64,
     ) -> None:
         super().__init__(in_features, n_classes, dropout, modality_dropout)
-        self.fuse = nn.Linear(len(self.modalities) * self.n_classes, self.n_classes)
+        if depth < 0 or width < 1:
+            raise ValueError(f"model.fusion.depth must be >= 0 and width >= 1, got {depth} and {width}")
+        layers: list[nn.Module] = []
+        n_in = len(self.modalities) * self.n_classes
+        for _ in range(depth):
+            layers += [nn.Linear(n_in, width), nn.ReLU()]
+            n_in = width
+        self.fuse = (
+            nn.Sequential(*layers, nn.Linear(n_in, self.n_classes))
+            if layers
+            else nn.Linear(n_in, self.n_classes)
+        )
 
     def forward(self, features: Mapping[str, torch.Tensor], present: Present | None = None) -> torch.Tensor:
         mask = self.presence(features, present)

@@ -126,6 +126,20 @@ def test_learned_fusion_has_the_papers_layer_sizes():
     assert n_params == (1296 + 256 + 1024) * 20 + 3 * 20 + 60 * 20 + 20
 
 
+@pytest.mark.parametrize("depth", [1, 2, 3])
+def test_a_deeper_fusion_is_an_mlp_of_that_many_hidden_layers(depth):
+    fusion = LearnedFusion({"vision": 16, "audio": 8, "haptic": 4}, 20, depth=depth, width=32)
+    linears = [m for m in fusion.fuse if isinstance(m, torch.nn.Linear)]
+    assert [(m.in_features, m.out_features) for m in linears] == [(60, 32)] + [(32, 32)] * (depth - 1) + [
+        (32, 20)
+    ]
+    assert sum(isinstance(m, torch.nn.ReLU) for m in fusion.fuse) == depth
+    features = {"vision": torch.randn(3, 16), "audio": torch.randn(3, 8), "haptic": torch.randn(3, 4)}
+    assert fusion(features).shape == (3, 20)
+    with pytest.raises(ValueError, match="depth must be >= 0"):
+        LearnedFusion({"vision": 16}, 20, depth=-1)
+
+
 def test_learned_fusion_is_relu_concat_relu_linear():
     fusion = _fusion("learned", {})
     features = _features()
