@@ -51,6 +51,9 @@ class CategorizeTask(BaseTask):
         lr: Adam learning rate.
         weight_decay: L2 penalty, applied by the optimiser (it acts: it is part of every update).
         label_smoothing: cross-entropy label smoothing.
+        frozen: freeze the modality networks (each modality's encoder and its head in the fusion): no
+            gradient reaches them and they stay in eval mode (batch norm statistics and dropout fixed), so
+            that only the fusion layer trains (the ``staged`` schedule, `mmnet.tasks.categorize.schedules`).
     """
 
     def __init__(
@@ -60,11 +63,30 @@ class CategorizeTask(BaseTask):
         lr: float = 1e-4,
         weight_decay: float = 0.0,
         label_smoothing: float = 0.0,
+        frozen: bool = False,
     ) -> None:
         super().__init__(spec, model, lr, weight_decay)
 
     def configure_models(self) -> None:
         self.model = build_classifier(self.spec, self.hparams.model)
+        for module in self.modality_networks():
+            module.requires_grad_(not self.hparams.frozen)
+
+    def modality_networks(self) -> list[torch.nn.Module]:
+        """Each modality's encoder and its head in the fusion (where the fusion has per-modality heads)."""
+        heads = getattr(self.model.fusion, "heads", {})
+        return [*self.model.encoders.values(), *(heads[m] for m in heads)]
+
+    def train(self, mode: bool = True):
+        super().train(mode)
+        if self.hparams.frozen:
+            for module in self.modality_networks():
+                module.eval()
+        return self
+
+    def configure_optimizers(self) -> torch.optim.Optimizer:
+        trainable = [p for p in self.parameters() if p.requires_grad]
+        return torch.optim.Adam(trainable, lr=self.hparams.lr, weight_decay=self.hparams.weight_decay)
 
     def configure_metrics(self) -> MetricCollection:
         n = len(self.classes)
