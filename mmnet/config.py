@@ -335,10 +335,13 @@ class CVConfig:
     cereal paper's protocol: ``repeats`` random splits of the recordings, ``test_fraction`` of them tested,
     ``val_fraction`` of the rest validating, drawn with ``seed``) or ``per_class`` (the bottle paper's
     5:1 train/test split per class by trial, ``repeats`` splits drawn with seeds ``seed + i``, a 4:1 split
-    of the training trials validating). ``folds`` null runs them all.
+    of the training trials validating). ``folds`` null runs them all. ``validation`` (object folds):
+    ``objects`` selects the checkpoint on each fold's validation objects; ``none`` trains on every
+    non-test object (the paper's 4 of 5) for ``trainer.max_epochs`` and keeps the last checkpoint.
     """
 
     kind: str = "object"
+    validation: str = "objects"
     k: int = 5
     folds: list[int] | None = None
     repeats: int = 10

@@ -11,7 +11,9 @@ Object-based k-fold for CY101 (Tatiya & Sinapov, ICRA 2019), :func:`object_folds
 
 The paper trains on all 4 non-test objects and has no validation split; its public code picks what it
 reports on the test fold. Here model selection (early stopping, best checkpoint) sees only the
-validation object, so a test object is never seen in training or model selection.
+validation object, so a test object is never seen in training or model selection. The paper's own
+setting, :func:`without_validation` (``cv.validation=none``), trains on the 4 non-test objects for a
+fixed number of epochs and keeps the last checkpoint: nothing is selected, so nothing sees the test fold.
 
 Group k-fold for other datasets (subjects of the cereal recordings), :func:`group_folds`: the sorted
 distinct groups are dealt round-robin to ``k`` fold-groups (group ``j`` goes to fold-group ``j mod k``);
@@ -207,6 +209,19 @@ def random_splits(
         val = [ids[j] for j in order[n_test : n_test + n_val]]
         folds.append(_fold(i, ids, test, val))
     return folds
+
+
+def without_validation(fold: Fold) -> Fold:
+    """``fold`` with its validation rows and groups moved into training (nothing left to select on)."""
+    return Fold(
+        index=fold.index,
+        train=np.union1d(fold.train, fold.val),
+        val=np.zeros(0, dtype=fold.train.dtype),
+        test=fold.test,
+        train_groups=tuple(sorted({*fold.train_groups, *fold.val_groups})),
+        val_groups=(),
+        test_groups=fold.test_groups,
+    )
 
 
 def select_folds(folds: list[Fold], wanted: Sequence[int] | None) -> list[Fold]:

@@ -85,12 +85,22 @@ class AtomicCheckpointIO(TorchCheckpointIO):
         save_torch(path, checkpoint)
 
 
-def make_trainer(cfg: DictConfig, fold_dir: Path, monitor: str, mode: str) -> lightning.Trainer:
+def make_trainer(cfg: DictConfig, fold_dir: Path, monitor: str | None, mode: str) -> lightning.Trainer:
     """The fold's Lightning trainer: ``best.ckpt`` (by ``monitor``), ``last.ckpt`` (every epoch, whatever
-    the validation did: what a killed fit resumes from), the random states in both, TensorBoard logs."""
+    the validation did: what a killed fit resumes from), the random states in both, TensorBoard logs.
+
+    ``monitor`` None: no validation at all (``cv.validation=none``): ``best.ckpt`` is the last epoch's.
+
+    Raises:
+        ValueError: early stopping without validation.
+    """
     quiet_lightning()
     t = cfg.trainer
     checkpoints = fold_dir / "checkpoints"
+    if monitor is None and cfg.callbacks.early_stopping.enabled:
+        raise ValueError(
+            "callbacks.early_stopping needs validation; cv.validation=none trains a fixed number of epochs"
+        )
     callbacks = [
         RandomStates(),
         LearningRateMonitor(logging_interval="epoch"),
@@ -113,6 +123,8 @@ def make_trainer(cfg: DictConfig, fold_dir: Path, monitor: str, mode: str) -> li
         gradient_clip_val=t.gradient_clip_val,
         log_every_n_steps=t.log_every_n_steps,
         limit_train_batches=t.limit_train_batches,
+        limit_val_batches=None if monitor is not None else 0,
+        num_sanity_val_steps=None if monitor is not None else 0,
         callbacks=callbacks,
         logger=TensorBoardLogger(str(fold_dir), name="tb", version="", default_hp_metric=False),
         plugins=[AtomicCheckpointIO()],
@@ -126,8 +138,10 @@ def fit_and_select(
     cfg: DictConfig, task: BaseTask, datamodule: lightning.LightningDataModule, fold_dir: Path
 ) -> tuple[lightning.Trainer, BaseTask | None]:
     """Fit ``task`` (resuming from the fold's ``last.ckpt``); returns the trainer and the task at its best
-    checkpoint by ``task.monitor`` (None on the non-zero ranks of a distributed run)."""
-    trainer = make_trainer(cfg, fold_dir, task.monitor, task.mode)
+    checkpoint by ``task.monitor`` (None on the non-zero ranks of a distributed run). With
+    ``cv.validation=none`` nothing is validated and the last epoch's model is kept."""
+    validate = cfg.cv.get("validation", "objects") != "none"
+    trainer = make_trainer(cfg, fold_dir, task.monitor if validate else None, task.mode)
     last = fold_dir / "checkpoints" / "last.ckpt"
     trainer.fit(task, datamodule, ckpt_path=str(last) if last.is_file() else None)
     if not trainer.is_global_zero:

@@ -16,7 +16,14 @@ from mmnet.data.cy101.featureset import FeatureSet
 from mmnet.data.cy101.layout import Index, read_cy101
 from mmnet.data.cy101.synth.generate import ExploreSettings, generate, generated_behaviors
 from mmnet.data.generation import generates
-from mmnet.data.splits import Fold, group_folds, object_folds, select_folds, short_categories
+from mmnet.data.splits import (
+    Fold,
+    group_folds,
+    object_folds,
+    select_folds,
+    short_categories,
+    without_validation,
+)
 
 log = logging.getLogger(__name__)
 
@@ -72,6 +79,11 @@ def load_features(cfg: DictConfig) -> tuple[Behavior, Index, FeatureSet]:
     return b, index, cache.load(cfg.data.name, b, settings, index, on_bad=cfg.data.on_bad)
 
 
+VALIDATIONS = ("objects", "none")
+"""``cv.validation``: select on a validation object per category, or train on all non-test objects for
+a fixed number of epochs and keep the last checkpoint (the paper's setting)."""
+
+
 def fold_features(cfg: DictConfig, features: FeatureSet) -> list[Fold]:
     """The folds ``cfg.cv`` asks for over the recordings of ``features``: object-based or by group."""
     if cfg.cv.kind == "object":
@@ -80,6 +92,11 @@ def fold_features(cfg: DictConfig, features: FeatureSet) -> list[Fold]:
         folds = group_folds(features.objects, cfg.cv.k)
     else:
         raise ValueError(f"cv.kind={cfg.cv.kind!r}: expected 'object' or 'group'")
+    validation = cfg.cv.get("validation", "objects")
+    if validation not in VALIDATIONS:
+        raise ValueError(f"cv.validation={validation!r}: expected one of {VALIDATIONS}")
+    if validation == "none":
+        folds = [without_validation(f) for f in folds]
     return select_folds(folds, cfg.cv.folds)
 
 
