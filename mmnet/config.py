@@ -22,6 +22,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
 from mmnet.data.cy101.features import ExplorationFeatures
+from mmnet.data.cy101.handcrafted import HandcraftedFeatures
 
 # --- shared ----------------------------------------------------------------------------------------
 
@@ -98,15 +99,35 @@ class ClassifierModelConfig:
     """Encoders per modality and a fusion (`mmnet.models.classifier.build_classifier`).
 
     ``fusion`` holds ``name`` (single, early, late, learned, gated) and that fusion's options, which the
-    builder checks by name.
+    builder checks by name. ``schedule`` (`mmnet.tasks.categorize.schedules`): ``joint`` (encoders and
+    fusion trained together, the paper's), ``staged`` (modality networks trained alone, frozen, then the
+    fusion layer trained) or ``late`` (the modality networks' probabilities averaged, nothing more trained).
     """
 
     name: str = "fusion"
+    schedule: str = "joint"
     modalities: list[str] = field(default_factory=lambda: ["vision", "audio", "haptic"])
     vision: VisionModelConfig = field(default_factory=VisionModelConfig)
     audio: CNNModelConfig = field(default_factory=CNNModelConfig)
     haptic: CNNModelConfig = field(default_factory=CNNModelConfig)
     fusion: Any = field(default_factory=lambda: {"name": "learned"})
+
+
+@dataclass
+class SVMModelConfig:
+    """The SVM baseline of paper 002's Table I (`mmnet.tasks.categorize.svm`): hand-crafted ``features``
+    per modality (`mmnet.data.cy101.handcrafted.HandcraftedFeatures`), one SVC per modality with the
+    (kernel, C) of ``kernels`` x ``C`` most accurate on the fold's validation objects (``gamma`` of the rbf
+    kernel: ``scale``, ``auto`` or a number), combined weighted by each SVM's accuracy on the training
+    objects. ``kind: svm`` makes the categorize job fit it instead of training a network."""
+
+    name: str = "svm"
+    kind: str = "svm"
+    modalities: list[str] = field(default_factory=lambda: ["vision", "audio", "haptic"])
+    kernels: list[str] = field(default_factory=lambda: ["linear", "rbf"])
+    C: list[float] = field(default_factory=lambda: [0.01, 0.1, 1.0, 10.0, 100.0])
+    gamma: Any = "scale"
+    features: HandcraftedFeatures = field(default_factory=HandcraftedFeatures)
 
 
 # --- segment: 'making cereal' data, the classical HMMs and the neural segmenters --------------------
@@ -469,6 +490,7 @@ SCHEMAS: dict[str, type] = {
     "evaluate_schema": EvaluateConfig,
     "exploration_schema": ExplorationDataConfig,
     "classifier_schema": ClassifierModelConfig,
+    "svm_schema": SVMModelConfig,
     "cereal_schema": CerealDataConfig,
     "segmenter_schema": SegmentModelConfig,
     "bottles_schema": BottleDataConfig,

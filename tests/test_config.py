@@ -43,7 +43,11 @@ MODEL_FAMILY = {
     "bigru": "contents",
     "vggish": "contents",
     "grounding": "sort",
+    "svm": "categorize",
 }
+
+MODEL_SCHEMAS = {"svm": schemas.SVMModelConfig}
+"""Model options typed by another schema than their family's (the categorization family's SVM baseline)."""
 
 GROUP_FAMILY = {"action": "contents"}
 """The family to compose a group's options with where the default (categorize) does not use it."""
@@ -112,7 +116,9 @@ def schema_problems(cfg: DictConfig) -> list[str]:
     ``model`` typed by another family's schema than its task's."""
     problems = [f"{p}: not typed by a dataclass schema" for p in untyped_nodes(cfg)]
     family = cfg.task.name
-    for key, expected in zip(("data", "model"), FAMILY_SCHEMAS[family], strict=True):
+    data_schema, model_schema = FAMILY_SCHEMAS[family]
+    model_schema = MODEL_SCHEMAS.get(cfg.model.get("name"), model_schema)
+    for key, expected in zip(("data", "model"), (data_schema, model_schema), strict=True):
         got = OmegaConf.get_type(cfg[key])
         if got is not expected:
             problems.append(

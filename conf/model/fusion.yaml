@@ -6,6 +6,7 @@ defaults:
   - vision: ttgru_cpu
   - fusion: learned
 name: fusion
+schedule: joint     # joint (the paper's) | staged (modality networks frozen, then the fusion) | late
 modalities: [vision, audio, haptic]
 audio:
   dropout: 0.3

@@ -4,6 +4,10 @@ Each fold trains a `CategorizeTask` with Lightning, selects the checkpoint on th
 objects, tests it on the held-out objects, and saves per-example predictions (``fold<k>/predictions.pt``:
 probabilities, also with the inputs truncated to 10%, 20%, ... of the interaction) and metrics
 (``fold<k>/metrics.json``). ``results.json`` holds per-fold and mean +- std accuracy and macro F1.
+
+A model of ``kind: svm`` (``model=svm``, the SVM baseline of the paper's Table I) is fitted instead by
+`mmnet.tasks.categorize.svm` on hand-crafted features, with no Lightning: the same folds, the same files
+(no checkpoints; its per-modality settings, weights and accuracies in ``metrics.json``).
 """
 
 from __future__ import annotations
@@ -14,7 +18,7 @@ from pathlib import Path
 import lightning
 import numpy as np
 import torch
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 from rich.console import Console
 from rich.table import Table
 from torchmetrics.functional.classification import (
@@ -24,9 +28,12 @@ from torchmetrics.functional.classification import (
 )
 
 from mmnet.data.cy101.datamodule import ExplorationDataModule
+from mmnet.data.cy101.handcrafted import HandcraftedCache, VisionParts
 from mmnet.data.cy101.prepare import PreparedData, fold_features, load_features, summary
 from mmnet.files import save_torch, write_json
 from mmnet.report.plots import confusion_figure
+from mmnet.tasks.categorize import svm
+from mmnet.tasks.categorize.schedules import fusion_model, modality_model, take_modality_networks
 from mmnet.tasks.categorize.task import CategorizeTask
 from mmnet.tasks.folds import model_options, summarize
 from mmnet.tasks.trainer import fit_and_select
@@ -97,11 +104,9 @@ def fold_metrics(predictions: dict) -> dict:
     }
 
 
-def _log_test_metrics(trainer: lightning.Trainer, metrics: dict, classes: list[str]) -> None:
+def _log_test_metrics(writer, step: int, metrics: dict, classes: list[str]) -> None:
     """Per-class F1 and confusion matrix of the selected checkpoint's test, into the fold's TensorBoard
     (the fold loop logs the scalar metrics of every family)."""
-    writer = trainer.logger.experiment
-    step = trainer.global_step
     for name, value in zip(classes, metrics["per_class_f1"], strict=True):
         writer.add_scalar(f"test_f1/{name}", value, step)
     writer.add_figure("test/confusion", confusion_figure(np.array(metrics["confusion"]), classes), step)
@@ -117,6 +122,8 @@ class CategorizeJob:
         self.cfg = cfg
         self.data: PreparedData | None = None
         self.modalities: list[str] = []
+        self.is_svm = OmegaConf.select(cfg, "model.kind", default=None) == "svm"
+        self.vision_parts: VisionParts | None = None
 
     def prepare(self, run_dir: Path) -> list[int]:
         cfg = self.cfg
@@ -140,30 +147,21 @@ class CategorizeJob:
             log.warning(
                 "%s records only %s: model %s uses those", data.behavior.name, self.modalities, cfg.model.name
             )
+        if self.is_svm and "vision" in self.modalities:
+            cache = HandcraftedCache(workers=cfg.workers or None, progress=cfg.progress)
+            self.vision_parts = cache.load(data.features, svm.settings_of(cfg))
         return [fold.index for fold in data.folds]
 
     def run_fold(self, index: int, fold_dir: Path) -> dict | None:
         """Train, select and test one fold on the modalities the behavior records."""
         cfg, data = self.cfg, self.data
         fold = next(f for f in data.folds if f.index == index)
+        if self.is_svm:
+            return self._run_svm_fold(fold, fold_dir)
         lightning.seed_everything(cfg.seed + fold.index, workers=True, verbose=False)
-        datamodule = ExplorationDataModule(
-            data.features,
-            fold,
-            batch_size=cfg.data.batch_size,
-            num_workers=cfg.data.num_workers,
-            pin_memory=cfg.data.pin_memory,
-            seed=cfg.seed + fold.index,
-            modalities=self.modalities,
-        )
-        task = CategorizeTask(
-            datamodule.spec,
-            model_options(cfg) | {"modalities": self.modalities},
-            lr=cfg.optim.lr,
-            weight_decay=cfg.optim.weight_decay,
-            label_smoothing=cfg.optim.label_smoothing,
-        )
-        trainer, task = fit_and_select(cfg, task, datamodule, fold_dir)
+        datamodule = self._datamodule(fold, self.modalities)
+        options = model_options(cfg) | {"modalities": self.modalities}
+        trainer, task = self._fit(options.pop("schedule", "joint"), fold, fold_dir, datamodule, options)
         if task is None:
             return None
         fractions = [float(f) for f in np.linspace(0.1, 1.0, cfg.eval.time_steps)]
@@ -176,9 +174,87 @@ class CategorizeJob:
             "train_objects": list(fold.train_groups),
             **fold_metrics(predictions),
         }
-        _log_test_metrics(trainer, metrics, predictions["classes"])
+        if trainer is not None:
+            _log_test_metrics(trainer.logger.experiment, trainer.global_step, metrics, predictions["classes"])
+        else:  # the late schedule trains nothing of its own
+            from torch.utils.tensorboard import SummaryWriter
+
+            with SummaryWriter(str(fold_dir / "tb")) as writer:
+                _log_test_metrics(writer, 0, metrics, predictions["classes"])
         log.info(
             "fold %d: test accuracy %.3f, macro F1 %.3f", fold.index, metrics["accuracy"], metrics["macro_f1"]
+        )
+        return metrics
+
+    def _datamodule(self, fold, modalities: list[str]) -> ExplorationDataModule:
+        cfg = self.cfg
+        return ExplorationDataModule(
+            self.data.features,
+            fold,
+            batch_size=cfg.data.batch_size,
+            num_workers=cfg.data.num_workers,
+            pin_memory=cfg.data.pin_memory,
+            seed=cfg.seed + fold.index,
+            modalities=modalities,
+        )
+
+    def _task(self, spec, options: dict, frozen: bool = False) -> CategorizeTask:
+        cfg = self.cfg
+        return CategorizeTask(
+            spec,
+            options,
+            lr=cfg.optim.lr,
+            weight_decay=cfg.optim.weight_decay,
+            label_smoothing=cfg.optim.label_smoothing,
+            frozen=frozen,
+        )
+
+    def _fit(self, schedule: str, fold, fold_dir: Path, datamodule, options: dict):
+        """The fold's trainer (None when nothing was fitted) and selected task, trained by ``schedule``
+        (`mmnet.tasks.categorize.schedules`): the modality networks of ``staged`` and ``late`` train
+        first, each in ``fold<k>/modality_<name>/``. The task is None on non-zero ranks."""
+        cfg = self.cfg
+        multimodal = fusion_model(options, schedule)
+        if schedule == "joint":
+            return fit_and_select(cfg, self._task(datamodule.spec, multimodal), datamodule, fold_dir)
+        networks = {}
+        for m in self.modalities:
+            alone = self._datamodule(fold, [m])
+            task = self._task(alone.spec, modality_model(options, m))
+            _, networks[m] = fit_and_select(cfg, task, alone, fold_dir / f"modality_{m}")
+            if networks[m] is None:
+                return None, None
+        task = self._task(datamodule.spec, multimodal, frozen=schedule == "staged")
+        take_modality_networks(task, networks)
+        if schedule == "late":
+            return None, task
+        return fit_and_select(cfg, task, datamodule, fold_dir)
+
+    def _run_svm_fold(self, fold, fold_dir: Path) -> dict:
+        """Fit, select and test the SVM baseline on one fold (`mmnet.tasks.categorize.svm`)."""
+        from torch.utils.tensorboard import SummaryWriter
+
+        fractions = [float(f) for f in np.linspace(0.1, 1.0, self.cfg.eval.time_steps)]
+        result = svm.fit_and_predict(
+            self.cfg, self.data.features, self.vision_parts, fold, self.modalities, fractions
+        )
+        save_torch(fold_dir / "predictions.pt", result.predictions)
+        metrics = {
+            "fold": fold.index,
+            "test_objects": list(fold.test_groups),
+            "val_objects": list(fold.val_groups),
+            "train_objects": list(fold.train_groups),
+            **fold_metrics(result.predictions),
+            **result.metrics,
+        }
+        with SummaryWriter(str(fold_dir / "tb")) as writer:
+            _log_test_metrics(writer, 0, metrics, result.predictions["classes"])
+        log.info(
+            "fold %d: test accuracy %.3f, macro F1 %.3f (%s)",
+            fold.index,
+            metrics["accuracy"],
+            metrics["macro_f1"],
+            ", ".join(f"{m} {metrics[f'accuracy_{m}']:.3f}" for m in self.modalities),
         )
         return metrics
 
@@ -186,15 +262,21 @@ class CategorizeJob:
         return {
             "classes": self.data.features.classes,
             "folds": per_fold,
-            **summarize(per_fold, ("accuracy", "macro_f1")),
+            **summarize(per_fold, ("accuracy", "macro_f1", *(f"accuracy_{m}" for m in self.modalities))),
             "behavior": self.data.behavior.name,
             "model": self.cfg.model.name,
             "data": self.cfg.data.name,
         }
 
     def describe(self, results: dict) -> str:
+        per_modality = [
+            f"{m} {100 * results[f'accuracy_{m}']['mean']:.1f}%"
+            for m in self.modalities
+            if f"accuracy_{m}" in results
+        ]
         return (
             f"{self.cfg.model.name} on {self.data.behavior.name}: accuracy "
             f"{100 * results['accuracy']['mean']:.1f} +- {100 * results['accuracy']['std']:.1f}%, "
             f"macro F1 {results['macro_f1']['mean']:.3f}"
+            + (f" (alone: {', '.join(per_modality)})" if per_modality else "")
         )

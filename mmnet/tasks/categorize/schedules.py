@@ -19,6 +19,8 @@ from collections.abc import Mapping
 from mmnet.tasks.categorize.task import CategorizeTask
 
 SCHEDULES = ("joint", "staged", "late")
+STAGED_FUSIONS = ("learned", "late")
+"""Fusions with one classifier head per modality, which the staged schedule fills."""
 
 
 def modality_model(model: Mapping, modality: str) -> dict:
@@ -31,7 +33,15 @@ def fusion_model(model: Mapping, schedule: str) -> dict:
     probabilities by their mean; the others keep the configured fusion."""
     if schedule not in SCHEDULES:
         raise ValueError(f"model.schedule={schedule!r}: expected one of {SCHEDULES}")
-    return {**model, "fusion": {"name": "late", "combine": "mean"}} if schedule == "late" else dict(model)
+    if schedule == "late":
+        return {**model, "fusion": {"name": "late", "combine": "mean"}}
+    fusion = (model.get("fusion") or {}).get("name", "learned")
+    if schedule == "staged" and fusion not in STAGED_FUSIONS:
+        raise ValueError(
+            f"model.schedule=staged puts each modality network's classifier into the fusion: it needs a "
+            f"fusion with one head per modality ({' or '.join(STAGED_FUSIONS)}), not model.fusion={fusion}"
+        )
+    return dict(model)
 
 
 def take_modality_networks(task: CategorizeTask, networks: Mapping[str, CategorizeTask]) -> None:

@@ -3,11 +3,15 @@ fusion layer; the late one combines them untrained."""
 
 from __future__ import annotations
 
+import pytest
 import torch
 
+from mmnet.run import train
 from mmnet.tasks.categorize.schedules import fusion_model, modality_model, take_modality_networks
 from mmnet.tasks.categorize.task import CategorizeTask
+from tests.configs import compose_train
 from tests.models.test_classifier import ALL, SPEC, _batch, _cfg
+from tests.test_train_entry import SMALL_MODEL, _tiny_overrides
 
 
 def _networks() -> dict[str, CategorizeTask]:
@@ -47,3 +51,21 @@ def test_the_late_schedule_averages_the_modality_networks_probabilities():
     with torch.no_grad():
         expected = torch.stack([n.eval()(batch).softmax(-1) for n in networks.values()]).mean(0)
         torch.testing.assert_close(task(batch).exp(), expected)
+
+
+@pytest.mark.parametrize("schedule", ["staged", "late"])
+def test_a_schedule_trains_the_modality_networks_in_their_folders(tiny_root, tmp_path, schedule):
+    overrides = ["behavior=hold", "cv.folds=[0]", "trainer.max_epochs=1", f"model.schedule={schedule}"]
+    cfg = compose_train([*_tiny_overrides(tiny_root, tmp_path / "cache"), *SMALL_MODEL, *overrides])
+    results = train(cfg, tmp_path / "run")
+    assert 0.0 <= results["accuracy"]["mean"] <= 1.0
+    fold = tmp_path / "run" / "fold0"
+    for m in ("vision", "audio", "haptic"):
+        assert (fold / f"modality_{m}" / "checkpoints" / "best.ckpt").is_file()
+    assert (fold / "checkpoints" / "best.ckpt").is_file() == (schedule == "staged")
+    assert (fold / "predictions.pt").is_file()
+
+
+def test_staged_needs_a_fusion_with_heads_per_modality():
+    with pytest.raises(ValueError, match="model.schedule=staged .* not model.fusion=gated"):
+        fusion_model({"fusion": {"name": "gated"}}, "staged")
