@@ -35,6 +35,9 @@ class Run:
         data: ``data.name``.
         modalities: ``model.modalities``; ``None`` when the run has no ``.hydra/config.yaml``.
         fusion: ``model.fusion.name`` when the config names one.
+        setting: how a fusion model was trained, when the config says: its ``model.schedule`` and, where
+            a learned fusion layer is trained (schedules ``joint`` and ``staged``), its
+            ``model.fusion.depth`` (``joint, depth 0``; ``late``).
         results: the parsed ``results.json``.
         label: the run's column name in tables and legends: ``model``, or ``model (variant)`` where
             several runs of one model share a behavior (see :func:`find_runs`).
@@ -46,6 +49,7 @@ class Run:
     data: str
     modalities: tuple[str, ...] | None
     fusion: str | None
+    setting: str | None
     results: dict = field(repr=False, compare=False)
     label: str = ""
 
@@ -108,6 +112,10 @@ def _read_run(path: Path) -> Run:
         return str(value) if value is not None else fallback
 
     modalities = OmegaConf.select(cfg, "model.modalities", default=None) if cfg is not None else None
+    schedule, depth = pick("model.schedule", None), pick("model.fusion.depth", None)
+    setting = schedule
+    if schedule is not None and schedule != "late" and depth is not None:
+        setting = f"{schedule}, depth {depth}"
     return Run(
         path=path,
         behavior=pick("behavior.name", results.get("behavior")) or "unknown",
@@ -115,13 +123,15 @@ def _read_run(path: Path) -> Run:
         data=pick("data.name", results.get("data")) or "unknown",
         modalities=tuple(str(m) for m in modalities) if modalities is not None else None,
         fusion=pick("model.fusion.name", None),
+        setting=setting,
         results=results,
     )
 
 
 def _with_labels(runs: list[Run], root: Path) -> list[Run]:
     """Label runs by model name; where one model has several runs on a behavior, add what tells them apart
-    (the fusion, the data, the folder name, in that order), for every run of that model so columns align."""
+    (the fusion, the training schedule and fusion depth, the data, the folder name, in that order), for
+    every run of that model so columns align."""
     by_model: dict[str, list[Run]] = defaultdict(list)
     for r in runs:
         by_model[r.model].append(r)
@@ -130,7 +140,12 @@ def _with_labels(runs: list[Run], root: Path) -> list[Run]:
         if len({r.behavior for r in group}) == len(group):
             labels.update({r.path: model for r in group})
             continue
-        candidates = ([r.fusion for r in group], [r.data for r in group], [r.path.name for r in group])
+        candidates = (
+            [r.fusion for r in group],
+            [r.setting for r in group],
+            [r.data for r in group],
+            [r.path.name for r in group],
+        )
         variants = next(
             (
                 v

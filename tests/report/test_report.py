@@ -20,6 +20,7 @@ from mmnet.evaluate import evaluate
 from mmnet.report.combine import combine_behaviors
 from mmnet.report.over_time import accuracy_over_time
 from mmnet.report.runs import find_runs
+from mmnet.report.tables import metric_table
 from mmnet.tasks.categorize import ablation
 from mmnet.tasks.categorize.ablation import modality_ablation
 
@@ -319,6 +320,26 @@ def test_runs_of_one_model_sharing_a_behavior_get_distinct_labels(tmp_path):
     cfg["model"]["fusion"] = {"name": "learned"}
     (tmp_path / "a" / ".hydra" / "config.yaml").write_text(yaml.safe_dump(cfg))
     assert sorted(r.label for r in find_runs(tmp_path)) == ["fusion (late)", "fusion (learned)"]
+
+
+def test_runs_of_one_fusion_trained_differently_are_labelled_by_schedule_and_depth(tmp_path):
+    settings = {"a": ("joint", 0), "b": ("joint", 2), "c": ("staged", 0), "d": ("late", 0)}
+    for name, (schedule, depth) in settings.items():
+        write_fake_run(tmp_path / name, "tap", "fusion", ["vision", "audio"], seed=0)
+        config = tmp_path / name / ".hydra" / "config.yaml"
+        cfg = yaml.safe_load(config.read_text())
+        cfg["model"]["schedule"] = schedule
+        cfg["model"]["fusion"] = {"name": "learned", "depth": depth}
+        config.write_text(yaml.safe_dump(cfg))
+    labels = {r.path.name: r.label for r in find_runs(tmp_path)}
+    assert labels == {
+        "a": "fusion (joint, depth 0)",
+        "b": "fusion (joint, depth 2)",
+        "c": "fusion (staged, depth 0)",
+        "d": "fusion (late)",
+    }
+    table = metric_table(find_runs(tmp_path), "accuracy").to_markdown()
+    assert "fusion (staged, depth 0)" in next(line for line in table.splitlines() if line.startswith("|"))
 
 
 def test_the_config_composes_and_rejects_misspelt_keys(fake_sweep):
