@@ -219,8 +219,19 @@ class SegmentModelConfig:
     per-modality encodings through a trained layer; classical: per-modality score weights fitted on the
     validation recordings). Neural: ``head`` ``hmm`` (differentiable HMM, negative log forward
     likelihood) or ``ctc``; ``supervision`` ``frames`` (frame labels) or ``transcript`` (only the order
-    of sub-actions; HMM head only, CTC always uses the transcript); ``frame_stride`` averages that many
-    120 Hz feature frames into one network step.
+    of sub-actions; CTC always uses the transcript); ``frame_stride`` averages that many 120 Hz feature
+    frames into one network step.
+
+    Transcript supervision (`mmnet.tasks.segment.task`): ``transcript_loss`` ``viterbi`` (Viterbi training
+    with a length model: each step trains on the transcript's best explicit-duration alignment under the
+    current network, the first ``warmup_epochs`` epochs on the flat start, a uniform segmentation) or
+    ``forward`` (HMM head: the transcript chain's forward likelihood; CTC: CTC over the whole recording);
+    ``length_std``: standard deviation of the log segment length of the length model (log-normal,
+    centred on the training transcripts' mean segment length). ``decoder``: ``segmental``
+    (explicit-duration Viterbi with the length model; needs ``viterbi``) or ``frames`` (HMM head: Viterbi
+    through its composite; CTC: best path and forced alignment); ``None``: segmental for transcripts with
+    ``viterbi``, frames otherwise. ``grammar``: decode through the task's order constraints; ``None``: on
+    for transcripts with ``viterbi``, ``hmm.grammar`` otherwise.
     """
 
     name: str = "hmm"
@@ -232,6 +243,11 @@ class SegmentModelConfig:
     head: str = "hmm"
     supervision: str = "frames"
     frame_stride: int = 4
+    transcript_loss: str = "viterbi"
+    warmup_epochs: int = 3
+    length_std: float = 0.7
+    decoder: str | None = None
+    grammar: bool | None = None
 
 
 # --- contents: bottle data, actions, the contents classifiers --------------------------------------

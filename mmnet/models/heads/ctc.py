@@ -22,6 +22,8 @@ import torchaudio.functional as AF
 from torch import nn
 from torch.nn import functional as F
 
+from mmnet.models.heads.segmental import Segmenter, runs
+from mmnet.models.hmm.topology import Network
 from mmnet.models.sequence import check_lengths
 
 __all__ = ["CTCHead", "check_transcripts", "transcript_from_frames"]
@@ -113,21 +115,66 @@ def _fill_blanks(path: torch.Tensor, log_probs: torch.Tensor, blank: int) -> tor
     return labels
 
 
+def _ctc_nll(
+    log_scores: torch.Tensor, targets: list[list[int]], lengths: torch.Tensor, blank: int
+) -> torch.Tensor:
+    """Summed CTC negative log-likelihood of ``[T, B, C]`` log scores, with the right gradient whatever
+    function of the network's outputs they are.
+
+    ``torch.nn.functional.ctc_loss`` returns, as the gradient with respect to its inputs, ``exp(input) -
+    occupancy``: the gradient with respect to the logits of a log-softmax that its kernels fold in, right
+    only when the inputs are a log-softmax of the parameters. The true gradient is ``-occupancy``; the
+    detached ``exp(input) * input`` term takes the ``exp(input)`` away without changing the value.
+    """
+    target_lengths = torch.tensor([len(t) for t in targets], dtype=torch.long)
+    flat = torch.tensor([label for t in targets for label in t], dtype=torch.long, device=log_scores.device)
+    nll = F.ctc_loss(log_scores, flat, lengths, target_lengths, blank=blank, reduction="sum")
+    steps = torch.arange(log_scores.shape[0], device=log_scores.device)
+    valid = (steps[:, None] < lengths.to(log_scores.device))[..., None]
+    weight = torch.where(valid, log_scores.detach().exp(), 0.0)
+    correction = (weight * log_scores).sum()
+    return nll - correction + correction.detach()
+
+
 class CTCHead(nn.Module):
     """Linear layer to ``n_labels + 1`` per-frame log posteriors, the last one (index ``n_labels``) blank.
 
     Args:
         in_features: ``D``, features per frame (an encoder's ``out_features``).
         n_labels: number of labels, garbage included.
+        alignment: ``free``, CTC over the whole sequence (the sum over every alignment of its
+            transcript); ``segmental``, CTC within the segments of the transcript's best explicit-duration
+            alignment (:meth:`loss`).
+        length_std: standard deviation of the log segment length of the length model (``segmental``).
+        min_frames: shortest segment of an alignment or a decoding (``segmental``; 3, like the HMM head's
+            3-state label models: a label the network has stopped predicting keeps a few frames to learn
+            from instead of shrinking to one).
     """
 
-    def __init__(self, in_features: int, n_labels: int) -> None:
+    def __init__(
+        self,
+        in_features: int,
+        n_labels: int,
+        alignment: str = "free",
+        length_std: float = 0.7,
+        min_frames: int = 3,
+    ) -> None:
         super().__init__()
         if isinstance(n_labels, bool) or int(n_labels) != n_labels or n_labels < 1:
             raise ValueError(f"n_labels must be a positive integer, got {n_labels!r}")
+        if alignment not in ("free", "segmental"):
+            raise ValueError(f"alignment must be 'free' or 'segmental', got {alignment!r}")
         self.n_labels = int(n_labels)
         self.blank = self.n_labels
+        self.alignment = alignment
         self.linear = nn.Linear(in_features, self.n_labels + 1)
+        self.segmenter = Segmenter(self.n_labels, min_frames=min_frames, length_std=length_std)
+
+    def label_log_posteriors(self, log_probs: torch.Tensor) -> torch.Tensor:
+        """``[B, T, L]`` label log posteriors given that a frame is not blank (the blank's share removed and
+        the labels renormalised) of ``[B, T, L + 1]`` log posteriors."""
+        labels = log_probs[..., : self.blank]
+        return labels - labels.logsumexp(dim=-1, keepdim=True)
 
     def log_probs(self, features: torch.Tensor) -> torch.Tensor:
         """Args: features: ``[B, T, D]``. Returns: ``[B, T, n_labels + 1]`` log posteriors (blank last)."""
@@ -137,13 +184,33 @@ class CTCHead(nn.Module):
             )
         return self.linear(features).log_softmax(dim=-1)
 
-    def loss(self, features: torch.Tensor, lengths: torch.Tensor | None, targets: Sequence) -> torch.Tensor:
+    def loss(
+        self,
+        features: torch.Tensor,
+        lengths: torch.Tensor | None,
+        targets: Sequence,
+        flat_start: bool = False,
+    ) -> torch.Tensor:
         """CTC negative log-likelihood of the transcripts, per valid frame.
+
+        ``alignment="free"``: torch's CTC over each whole sequence. ``alignment="segmental"``: the
+        transcript is first aligned to the frames by explicit-duration Viterbi on the label scores
+        (:class:`~mmnet.models.heads.segmental.Segmenter`: non-blank label posteriors over the running
+        label frequency of the alignments, a log-normal length model). The loss is then CTC within each
+        segment, the segment's label its single target, plus the negative log posterior of each frame's
+        segment label given that the frame is not blank (the non-blank posteriors renormalised). The
+        output factors as ``p(token) = p(not blank) p(label | not blank)``: the first term trains where
+        tokens fire, now inside their segments (its gradient reaches ``p(not blank)`` only: the label
+        factor is held fixed in it), and the second gives the label factor a target on every frame, also
+        where CTC puts blank (there CTC pushes every label down alike, so that a peaky network's label
+        factor would say nothing about the frames between its spikes). Segmentation reads the label
+        factor.
 
         Args:
             features: ``[B, T, D]``.
             lengths: long ``[B]`` frames per sequence (``None``: all ``T``).
             targets: ``B`` transcripts (label sequences, collapsed here); each no longer than its sequence.
+            flat_start: ``segmental``: align on the length model alone (a uniform segmentation).
 
         Returns:
             Scalar ``sum_b -log p(targets_b | x_b) / sum_b lengths_b`` (nats per frame).
@@ -151,6 +218,8 @@ class CTCHead(nn.Module):
         log_probs = self.log_probs(features)
         lengths = check_lengths(lengths, features.shape[0], features.shape[1])
         targets = check_transcripts(targets, features.shape[0], self.n_labels)
+        if self.alignment == "segmental":
+            return self._segmental_loss(log_probs, lengths, targets, flat_start)
         target_lengths = torch.tensor([len(t) for t in targets], dtype=torch.long)
         if bool((target_lengths > lengths.cpu()).any()):
             raise ValueError(
@@ -162,6 +231,51 @@ class CTCHead(nn.Module):
             log_probs.transpose(0, 1), flat, lengths, target_lengths, blank=self.blank, reduction="sum"
         )
         return nll / lengths.sum()
+
+    def _segmental_loss(
+        self, log_probs: torch.Tensor, lengths: torch.Tensor, targets: list[list[int]], flat_start: bool
+    ) -> torch.Tensor:
+        """Per-segment CTC and frame label loss on the explicit-duration alignment (:meth:`loss`)."""
+        if any(len(t) == 0 for t in targets):
+            raise ValueError("transcripts must not be empty")
+        label_log_post = self.label_log_posteriors(log_probs)
+        scores = self.segmenter.scores(label_log_post)
+        aligned = self.segmenter.align(scores, lengths, targets, flat=flat_start, update=self.training)
+        valid = aligned >= 0
+        label_nll = -label_log_post.gather(2, aligned.clamp(min=0)[..., None])[..., 0][valid].sum()
+        aligned = aligned.cpu()
+        # p(token) = p(not blank) p(label | not blank): CTC trains the first factor only
+        not_blank = log_probs[..., : self.blank].logsumexp(dim=-1, keepdim=True)
+        tokens = torch.cat([not_blank + label_log_post.detach(), log_probs[..., self.blank :]], dim=-1)
+        pieces, labels = [], []
+        for b, n in enumerate(lengths.tolist()):
+            start = 0
+            for label, size in runs(aligned[b, :n].numpy()):
+                pieces.append(tokens[b, start : start + size])
+                labels.append([label])
+                start += size
+        sizes = torch.tensor([len(p) for p in pieces], dtype=torch.long)
+        segments = nn.utils.rnn.pad_sequence(pieces)  # [longest, segments, C]
+        return (_ctc_nll(segments, labels, sizes, self.blank) + label_nll) / lengths.sum()
+
+    @torch.no_grad()
+    def decode_segments(
+        self, features: torch.Tensor, lengths: torch.Tensor | None = None, network: Network | None = None
+    ) -> torch.Tensor:
+        """Frame labels of the best explicit-duration segmentation along ``network`` (``None``: the free
+        loop) on the non-blank label scores (:class:`~mmnet.models.heads.segmental.Segmenter`).
+
+        Args:
+            features: ``[B, T, D]``.
+            lengths: long ``[B]`` (``None``: all ``T``).
+            network: a label network over this head's labels (the task grammar, say).
+
+        Returns:
+            Long ``[B, T]`` frame labels, ``-1`` on padding.
+        """
+        lengths = check_lengths(lengths, features.shape[0], features.shape[1])
+        log_post = self.label_log_posteriors(self.log_probs(features))
+        return self.segmenter.decode(self.segmenter.scores(log_post), lengths, network)
 
     @torch.no_grad()
     def decode(self, features: torch.Tensor, lengths: torch.Tensor | None = None) -> list[list[int]]:

@@ -23,10 +23,19 @@ over the batch, ``sum_b -log p_b / sum_b lengths_b`` (nats per frame):
 
 - frame labels: the free loop with every state whose label is not its frame's label masked out (emission
   ``-inf``), i.e. the likelihood of the paths that agree with the labelling;
-- transcripts: per sequence, the chain of its transcript's label models in order (start in the first
-  label's first state, end in the last label's last state), by :func:`~mmnet.models.hmm.chain.chain_forward`,
-  a recursion in log space at every step: the general forward's per-frame shift loses the transcript's
-  path when a confident network puts a dead-end alignment far above it.
+- transcripts with ``transcript_loss="forward"``: per sequence, the chain of its transcript's label
+  models in order (start in the first label's first state, end in the last label's last state), by
+  :func:`~mmnet.models.hmm.chain.chain_forward`, a recursion in log space at every step: the general
+  forward's per-frame shift loses the transcript's path when a confident network puts a dead-end
+  alignment far above it;
+- transcripts with ``transcript_loss="viterbi"``: the frame-label loss on the transcript's best
+  explicit-duration alignment under the current network (:meth:`HMMHead.align`,
+  :class:`~mmnet.models.heads.segmental.Segmenter`: label posteriors over the alignments' label prior, a
+  log-normal length model), Viterbi training as in NN-Viterbi. The alignment has no gradient; the
+  network learns to predict it, and the next alignment moves each boundary to where the network's
+  labels change. The length model keeps an alignment from crossing a label in a few frames, the
+  degenerate alignment of the soft chain likelihood, and decoding uses it too
+  (:meth:`HMMHead.decode_segments`).
 
 A left-to-right model is crossed in at least ``S`` frames, so every label run but a sequence's last must
 last ``S`` frames or more (frame labels), and a sequence at least ``S`` frames per transcript label.
@@ -41,6 +50,7 @@ import torch
 from torch import nn
 
 from mmnet.models.heads.ctc import check_transcripts
+from mmnet.models.heads.segmental import Segmenter
 from mmnet.models.hmm.chain import chain_forward
 from mmnet.models.hmm.inference import forward, viterbi
 from mmnet.models.hmm.topology import Composite, Network, compose, frames_to_labels, free_loop, left_to_right
@@ -69,6 +79,12 @@ class HMMHead(nn.Module):
             of the posteriors. Transcript supervision needs it: with posteriors, the chain likelihood is
             highest when the network crosses every label in a few frames and stays in one state for the
             rest, which the division by that state's prior (near 1) takes away.
+        transcript_loss: how transcripts train the head: ``forward``, the chain's negative log forward
+            likelihood (soft: every alignment of the transcript); ``viterbi``, the frame-label loss on the
+            transcript's best explicit-duration alignment under the current network (:attr:`segmenter`:
+            scaled label likelihoods, a log-normal length model centred on the flat start's mean segment
+            length), Viterbi training as in NN-Viterbi (Richard et al., CVPR 2018).
+        length_std: standard deviation of the log segment length of the length model.
     """
 
     def __init__(
@@ -79,6 +95,8 @@ class HMMHead(nn.Module):
         self_prob: float = 0.5,
         exit_prob: float = 0.05,
         state_priors: bool = False,
+        transcript_loss: str = "forward",
+        length_std: float = 0.7,
     ) -> None:
         super().__init__()
         for name, value in (("n_labels", n_labels), ("states_per_label", states_per_label)):
@@ -86,6 +104,9 @@ class HMMHead(nn.Module):
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
         if not 0 < exit_prob < 1:
             raise ValueError(f"exit_prob must lie in (0, 1), got {exit_prob!r}")
+        if transcript_loss not in ("forward", "viterbi"):
+            raise ValueError(f"transcript_loss must be 'forward' or 'viterbi', got {transcript_loss!r}")
+        self.transcript_loss = transcript_loss
         self.n_labels, self.states_per_label, self.exit_prob = n_labels, states_per_label, float(exit_prob)
         self.label_trans = left_to_right(states_per_label, self_prob, dtype=torch.float64)[1]
         self.free_loop = free_loop(n_labels, exit_prob=self.exit_prob, trans=[self.label_trans] * n_labels)
@@ -93,6 +114,7 @@ class HMMHead(nn.Module):
         self.state_priors = bool(state_priors)
         states = n_labels * states_per_label
         self.register_buffer("log_state_prior", torch.full((states,), -math.log(states)))
+        self.segmenter = Segmenter(n_labels, min_frames=states_per_label, length_std=length_std)
 
     def log_emission(self, features: torch.Tensor) -> torch.Tensor:
         """Args: features: ``[B, T, D]``. Returns: ``[B, T, L * S]`` state log posteriors (label-major)."""
@@ -101,6 +123,10 @@ class HMMHead(nn.Module):
                 f"features must be a [B, T, D] tensor, got {getattr(features, 'shape', features)}"
             )
         return self.linear(features).log_softmax(dim=-1)
+
+    def label_log_posteriors(self, log_post: torch.Tensor) -> torch.Tensor:
+        """``[B, T, L]`` label log posteriors (each label's states summed) of ``[B, T, L * S]`` state ones."""
+        return log_post.unflatten(-1, (self.n_labels, self.states_per_label)).logsumexp(dim=-1)
 
     def emission_scores(self, features: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
         """``[B, T, L * S]`` HMM emissions: state log posteriors, minus :attr:`log_state_prior` with
@@ -137,6 +163,7 @@ class HMMHead(nn.Module):
         lengths: torch.Tensor | None = None,
         frame_labels: torch.Tensor | None = None,
         transcripts: Sequence | None = None,
+        flat_start: bool = False,
     ) -> torch.Tensor:
         """Negative log forward likelihood per valid frame, under one of two supervisions.
 
@@ -146,6 +173,8 @@ class HMMHead(nn.Module):
             frame_labels: integer ``[B, T]``, the label of every valid frame (padding ignored), or
             transcripts: ``B`` non-empty label sequences (consecutive duplicates collapsed); exactly one of
                 the two must be given.
+            flat_start: with ``transcript_loss="viterbi"``, align on the length model alone (a uniform
+                segmentation of each transcript, the start of Viterbi training) instead of the network.
 
         Returns:
             Scalar ``sum_b -log p_b / sum_b lengths_b`` in nats per frame (``>= 0`` with posteriors; with
@@ -156,6 +185,8 @@ class HMMHead(nn.Module):
         batch, steps = features.shape[:2]
         lengths = check_lengths(lengths, batch, steps).to(features.device)
         log_post = self.emission_scores(features, lengths)
+        if transcripts is not None and self.transcript_loss == "viterbi":
+            frame_labels = self.align(self.log_emission(features), lengths, transcripts, flat_start)
         if frame_labels is not None:
             labels = self._check_frame_labels(frame_labels, lengths, steps)
             composite, log_emission = self._emission(self.free_loop, log_post, lengths)
@@ -164,6 +195,38 @@ class HMMHead(nn.Module):
         else:
             log_likelihood = self._transcript_log_likelihood(log_post, lengths, transcripts)
         return -log_likelihood.sum() / lengths.sum()
+
+    @torch.no_grad()
+    def align(
+        self, log_post: torch.Tensor, lengths: torch.Tensor, transcripts: Sequence, flat_start: bool = False
+    ) -> torch.Tensor:
+        """Long ``[B, T]`` frame labels of each transcript's best explicit-duration alignment on the label
+        scores of ``[B, T, L * S]`` state log posteriors (in training mode, the running label prior then
+        moves towards the alignments' label frequencies); ``flat_start``: on the length model alone."""
+        transcripts = check_transcripts(transcripts, lengths.shape[0], self.n_labels)
+        if any(len(t) == 0 for t in transcripts):
+            raise ValueError("transcripts must not be empty")
+        scores = self.segmenter.scores(self.label_log_posteriors(log_post))
+        return self.segmenter.align(scores, lengths, transcripts, flat=flat_start, update=self.training)
+
+    @torch.no_grad()
+    def decode_segments(
+        self, features: torch.Tensor, lengths: torch.Tensor | None = None, network: Network | None = None
+    ) -> torch.Tensor:
+        """Frame labels of the best explicit-duration segmentation along ``network`` (``None``: the free
+        loop) on the label scores (:class:`~mmnet.models.heads.segmental.Segmenter`).
+
+        Args:
+            features: ``[B, T, D]``.
+            lengths: long ``[B]`` (``None``: all ``T``).
+            network: a label network over this head's labels (the task grammar, say).
+
+        Returns:
+            Long ``[B, T]`` frame labels, ``-1`` on padding.
+        """
+        lengths = check_lengths(lengths, features.shape[0], features.shape[1]).to(features.device)
+        log_post = self.label_log_posteriors(self.log_emission(features))
+        return self.segmenter.decode(self.segmenter.scores(log_post), lengths, network)
 
     @torch.no_grad()
     def decode(

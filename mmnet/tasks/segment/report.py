@@ -30,6 +30,7 @@ from omegaconf import OmegaConf
 from mmnet import files
 from mmnet.report.plots import confusion_figure, row_normalised, timeline_figure
 from mmnet.report.runs import task_of
+from mmnet.tasks.segment.task import resolved
 
 log = logging.getLogger(__name__)
 
@@ -73,7 +74,9 @@ class SegmentRun:
 
 
 def _label(path: Path, results: dict) -> str:
-    """``hmm audio a5``, ``hmm audio+pose d early a5``, ``ctc audio+pose d+theta early a5 grammar``."""
+    """``hmm audio a5``, ``hmm audio+pose d early a5``, ``ctc audio+pose d early a5 grammar transcript
+    viterbi``: grammar where decoding goes through the task grammar, and the transcript loss of
+    transcript-supervised runs (``forward`` for runs older than the option, which trained that way)."""
     cfg_path = path / ".hydra" / "config.yaml"
     cfg = OmegaConf.load(cfg_path) if cfg_path.is_file() else None
     modalities = results.get("modalities", [])
@@ -85,10 +88,11 @@ def _label(path: Path, results: dict) -> str:
         parts.append(str(OmegaConf.select(cfg, "model.fusion", default="")))
     if "audio" in modalities:
         parts.append(f"a{features.get('audio_coefficients', '?')}")
-    if cfg is not None and OmegaConf.select(cfg, "model.hmm.grammar", default=False):
+    model = resolved(OmegaConf.to_container(cfg.model, resolve=True)) if cfg is not None else {}
+    if model.get("grammar"):
         parts.append("grammar")
-    if cfg is not None and OmegaConf.select(cfg, "model.supervision", default="frames") == "transcript":
-        parts.append("transcript")
+    if model.get("supervision") == "transcript":
+        parts.append(f"transcript {model.get('transcript_loss') or 'forward'}")
     if len(results.get("classes", [])) == 3:
         parts.append("3 classes")
     if results.get("cv") == "random":
@@ -141,6 +145,37 @@ def _summary(runs: list[SegmentRun]) -> tuple[str, str]:
             stats = res.get(key)
             values += [f"{scale * stats['mean']:.3f}", f"{scale * stats['std']:.3f}"] if stats else ["", ""]
         writer.writerow([r.label, *values, len(r.folds), str(r.path)])
+    return "\n".join(lines) + "\n", table.getvalue()
+
+
+FOLD_SCORES = tuple(score for score in SCORES if not score[0].startswith("isolated"))
+"""The continuous-segmentation scores, reported per fold (isolated ones are in the summary)."""
+
+
+def _per_fold(runs: list[SegmentRun]) -> tuple[str, str]:
+    """Each run's continuous-segmentation scores on each of its folds (``segmentation_folds.md/csv``):
+    what a comparison fold by fold, on the same test subjects, reads."""
+    header = ["run", "fold", *(title for _, title, _ in FOLD_SCORES)]
+    lines = [
+        "Continuous segmentation per fold (each fold tests the same subjects in every run of a sweep).",
+        "",
+        "| " + " | ".join(header) + " |",
+        "|---|---:|" + "---:|" * len(FOLD_SCORES),
+    ]
+    table = io.StringIO()
+    writer = csv.writer(table, lineterminator="\n")
+    writer.writerow(["run", "fold", *(key for key, _, _ in FOLD_SCORES), "path"])
+    for r in runs:
+        for fold in r.results["folds"]:
+            values = [fold.get(key) for key, _, _ in FOLD_SCORES]
+            cells = [
+                "-" if v is None else f"{scale * v:.1f}"
+                for v, (_, _, scale) in zip(values, FOLD_SCORES, strict=True)
+            ]
+            lines.append("| " + " | ".join([r.label, str(fold["fold"]), *cells]) + " |")
+            writer.writerow(
+                [r.label, fold["fold"], *("" if v is None else f"{v:.4f}" for v in values), str(r.path)]
+            )
     return "\n".join(lines) + "\n", table.getvalue()
 
 
@@ -249,6 +284,9 @@ def segment_report(root: Path, out: Path) -> tuple[dict[str, Path], str]:
     md, table = _summary(runs)
     written["segmentation_table.md"] = files.write_text(out / "segmentation_table.md", md)
     written["segmentation_table.csv"] = files.write_text(out / "segmentation_table.csv", table)
+    md_folds, table_folds = _per_fold(runs)
+    written["segmentation_folds.md"] = files.write_text(out / "segmentation_folds.md", md_folds)
+    written["segmentation_folds.csv"] = files.write_text(out / "segmentation_folds.csv", table_folds)
     for key, what, stem in (
         ("isolated_confusion", "Isolated classification", "isolated_per_class"),
         ("frame_confusion", "Continuous segmentation", "frame_per_class"),

@@ -7,8 +7,20 @@ grammar network) or `CTCHead` (CTC over the sub-action transcript, best-path dec
 alignment). Fusion: ``early`` runs one encoder over the concatenated audio and pose columns; ``learned``
 runs one encoder per modality and a trained layer (linear + ReLU) over their concatenated outputs.
 
-Batches are `mmnet.data.cereal.datamodule` dicts; ``val_frame_acc`` (frame accuracy of the decoded
-validation recordings at the network's frame rate) selects the checkpoint.
+Transcript supervision (``model.supervision=transcript``; CTC always) reads only the ordered label
+sequence of each training recording (its frame labels collapsed to runs) and the recording's length.
+With ``model.transcript_loss=viterbi`` (the default) both heads train by Viterbi training with a length
+model: every step aligns each transcript to its frames by explicit-duration Viterbi on the network's
+scaled label likelihoods (`mmnet.models.heads.segmental`), for the first ``model.warmup_epochs`` epochs
+on the length model alone (a flat start), and trains on that alignment (HMM head: its frame-label loss;
+CTC head: CTC within each segment). Test recordings are decoded the same way (``model.decoder``
+``segmental``), through the task grammar (``model.grammar``).
+
+Batches are `mmnet.data.cereal.datamodule` dicts. The checkpoint is selected on the validation
+recordings: by ``val_frame_acc`` (frame accuracy of the decoded recordings at the network's frame rate)
+under frame supervision, by ``val_transcript_edit`` (edit score of each decoded recording's label runs
+against its transcript, garbage included) under transcript supervision, which sees no boundary there
+either.
 """
 
 from __future__ import annotations
@@ -21,12 +33,27 @@ from torch import nn
 from torchmetrics import MetricCollection
 from torchmetrics.classification import MulticlassAccuracy
 
+from mmnet.metrics.segmentation import edit_score
 from mmnet.models.heads import CTCHead, HMMHead, transcript_from_frames
 from mmnet.models.hmm import Network
 from mmnet.models.sequence import BiGRUEncoder, TemporalConvEncoder
 from mmnet.spec import Spec
 from mmnet.tasks.base import BaseTask
 from mmnet.tasks.segment.grammar import cereal_grammar
+
+
+def resolved(cfg: Mapping) -> dict:
+    """The model options with their ``None`` defaults resolved. Under transcript supervision with Viterbi
+    training: ``decoder`` segmental and ``grammar`` on; otherwise ``decoder`` frames and ``grammar``
+    ``hmm.grammar`` (what the heads did before Viterbi training). Keys a config lacks (a run saved before
+    an option existed) read as the old behaviour: frame supervision, no grammar."""
+    cfg = dict(cfg)
+    viterbi = cfg.get("supervision") == "transcript" and cfg.get("transcript_loss") == "viterbi"
+    if cfg.get("decoder") is None:
+        cfg["decoder"] = "segmental" if viterbi else "frames"
+    if cfg.get("grammar") is None:
+        cfg["grammar"] = viterbi or bool((cfg.get("hmm") or {}).get("grammar"))
+    return cfg
 
 
 def _encoder(cfg: dict, in_features: int) -> nn.Module:
@@ -53,8 +80,10 @@ def merge_short_runs(labels: np.ndarray, min_frames: int) -> np.ndarray:
 
 
 class SegmentTask(BaseTask):
-    """Encoder + sequence head trained with Adam (weight decay acts in every update); the validation frame
-    accuracy (``val_frame_acc``, padding ignored) selects the checkpoint.
+    """Encoder + sequence head trained with Adam (weight decay acts in every update; under transcript
+    supervision with a cosine decay of the learning rate); the validation frame accuracy
+    (``val_frame_acc``, padding ignored) selects the checkpoint under frame supervision, the validation
+    transcript edit score (``val_transcript_edit``) under transcript supervision.
 
     Args:
         spec: the datamodule's `~mmnet.spec.Spec` (classes, each modality's columns, frame rate); saved
@@ -70,6 +99,8 @@ class SegmentTask(BaseTask):
         self, spec: Spec | Mapping, model: Mapping, lr: float = 3e-3, weight_decay: float = 0.0
     ) -> None:
         super().__init__(spec, model, lr, weight_decay)
+        if self.options["supervision"] == "transcript":
+            self.monitor = "val_transcript_edit"
 
     def configure_metrics(self) -> MetricCollection:
         return MetricCollection(
@@ -77,7 +108,25 @@ class SegmentTask(BaseTask):
         )
 
     def configure_models(self) -> None:
-        spec, cfg = self.spec, self.hparams.model
+        self.options = cfg = resolved(self.hparams.model)
+        spec = self.spec
+        if cfg["supervision"] not in ("frames", "transcript"):
+            raise ValueError(f"model.supervision={cfg['supervision']!r}: expected 'frames' or 'transcript'")
+        if cfg["transcript_loss"] not in ("viterbi", "forward"):
+            raise ValueError(
+                f"model.transcript_loss={cfg['transcript_loss']!r}: expected 'viterbi' or 'forward'"
+            )
+        if cfg["decoder"] not in ("frames", "segmental"):
+            raise ValueError(f"model.decoder={cfg['decoder']!r}: expected 'frames' or 'segmental'")
+        if cfg["head"] == "ctc" and cfg["supervision"] != "transcript":
+            raise ValueError("model.head=ctc learns from transcripts: set model.supervision=transcript")
+        if cfg["decoder"] == "segmental" and not (
+            cfg["supervision"] == "transcript" and cfg["transcript_loss"] == "viterbi"
+        ):
+            raise ValueError(
+                "model.decoder=segmental needs the length model of Viterbi training: "
+                "model.supervision=transcript with model.transcript_loss=viterbi"
+            )
         columns = {m: s.columns for m, s in spec.modalities.items()}
         if cfg["fusion"] == "early":
             self.encoders = nn.ModuleDict({"all": _encoder(cfg["encoder"], spec.in_features)})
@@ -96,26 +145,30 @@ class SegmentTask(BaseTask):
                 "(late fusion of per-modality scores is the classical HMMs', model=hmm)"
             )
         n = len(self.classes)
+        viterbi = cfg["transcript_loss"] == "viterbi"
+        self.network = None
+        if cfg["grammar"]:
+            net = cereal_grammar(tuple(self.classes))
+            self.network = Network.from_edges(net.labels, net.edges, net.starts)
         if cfg["head"] == "hmm":
             priors = cfg["hmm"].get("state_priors")
+            forward_transcripts = cfg["supervision"] == "transcript" and not viterbi
             self.head = HMMHead(
                 width,
                 n,
                 cfg["hmm"]["states"],
                 exit_prob=cfg["hmm"]["exit_prob"],
-                state_priors=cfg["supervision"] == "transcript" if priors is None else priors,
+                state_priors=forward_transcripts if priors is None else priors,
+                transcript_loss=cfg["transcript_loss"],
+                length_std=cfg["length_std"],
             )
-            if cfg["hmm"]["grammar"]:
-                net = cereal_grammar(tuple(self.classes))
-                self.composite = self.head.compose(Network.from_edges(net.labels, net.edges, net.starts))
-            else:
-                self.composite = None
+            self.composite = self.head.compose(self.network) if self.network is not None else None
         elif cfg["head"] == "ctc":
-            self.head = CTCHead(width, n)
+            self.head = CTCHead(
+                width, n, alignment="segmental" if viterbi else "free", length_std=cfg["length_std"]
+            )
         else:
             raise ValueError(f"model.head={cfg['head']!r}: expected 'hmm' or 'ctc'")
-        if cfg["supervision"] not in ("frames", "transcript"):
-            raise ValueError(f"model.supervision={cfg['supervision']!r}: expected 'frames' or 'transcript'")
 
     def encode(self, batch: dict) -> torch.Tensor:
         """``[B, T, width]`` per-frame encodings of ``batch["features"]`` ``[B, T, D]``."""
@@ -133,12 +186,37 @@ class SegmentTask(BaseTask):
             transcript_from_frames(batch["labels"][b, :n]) for b, n in enumerate(batch["lengths"].tolist())
         ]
 
+    def on_fit_start(self) -> None:
+        """Transcript supervision: start the length model from every training transcript (unless a
+        resumed checkpoint brought it), reading each recording's label runs and length only; before the
+        sanity check, whose validation loss would otherwise start it from a validation recording."""
+        segmenter = getattr(self.head, "segmenter", None)
+        datamodule = getattr(self.trainer, "datamodule", None)
+        if self.options["supervision"] != "transcript" or segmenter is None or datamodule is None:
+            return
+        if not bool(segmenter.lengths.started):
+            datamodule.setup("fit")
+            train = datamodule.datasets["train"]
+            items = [train[i]["labels"] for i in range(len(train))]
+            segmenter.lengths.flat_start([transcript_from_frames(y) for y in items], [len(y) for y in items])
+
+    def configure_optimizers(self):
+        """Adam; under transcript supervision with a cosine decay of the learning rate to 0 over the
+        epochs, so that Viterbi training's alignments settle instead of jumping late in training."""
+        optimizer = super().configure_optimizers()
+        if self.options["supervision"] != "transcript" or self.trainer is None:
+            return optimizer
+        epochs = max(int(self.trainer.max_epochs or 1), 1)
+        scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=epochs)
+        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "epoch"}}
+
     def loss(self, batch: dict, encoded: torch.Tensor) -> torch.Tensor:
-        cfg, lengths = self.hparams.model, batch["lengths"]
+        cfg, lengths = self.options, batch["lengths"]
+        flat = self.training and self.current_epoch < cfg["warmup_epochs"]
         if cfg["head"] == "ctc":
-            return self.head.loss(encoded, lengths, self._transcripts(batch))
+            return self.head.loss(encoded, lengths, self._transcripts(batch), flat_start=flat)
         if cfg["supervision"] == "transcript":
-            return self.head.loss(encoded, lengths, transcripts=self._transcripts(batch))
+            return self.head.loss(encoded, lengths, transcripts=self._transcripts(batch), flat_start=flat)
         states = cfg["hmm"]["states"]
         labels = batch["labels"].clone()
         for b, n in enumerate(lengths.tolist()):
@@ -150,7 +228,9 @@ class SegmentTask(BaseTask):
     def decode(self, batch: dict) -> torch.Tensor:
         """``[B, T]`` class index per network frame (-1 on padding)."""
         encoded = self.encode(batch)
-        if self.hparams.model["head"] == "ctc":
+        if self.options["decoder"] == "segmental":
+            return self.head.decode_segments(encoded, batch["lengths"], self.network)
+        if self.options["head"] == "ctc":
             return self.head.segment(encoded, batch["lengths"])
         return self.head.decode(encoded, batch["lengths"], composite=self.composite)
 
@@ -159,4 +239,12 @@ class SegmentTask(BaseTask):
         loss = self.loss(batch, self.encode(batch))
         if stage == "train":
             return loss, None, None, size
-        return loss, self.decode(batch).clamp(min=0), batch["labels"], size
+        decoded = self.decode(batch)
+        if self.options["supervision"] == "transcript":
+            lengths, transcripts = batch["lengths"].tolist(), self._transcripts(batch)
+            edits = [
+                edit_score(decoded[b, :n].cpu().numpy(), np.asarray(transcript))
+                for b, (n, transcript) in enumerate(zip(lengths, transcripts, strict=True))
+            ]
+            self.log(f"{stage}_transcript_edit", float(np.mean(edits)), on_epoch=True, batch_size=size)
+        return loss, decoded.clamp(min=0), batch["labels"], size

@@ -4,12 +4,14 @@ training smoke on a toy segmentation problem. ``toy_batch`` is shared with the H
 from __future__ import annotations
 
 import contextlib
+import itertools
 
 import pytest
 import torch
 from torch import nn
 
 from mmnet.models.heads import CTCHead, check_transcripts, transcript_from_frames
+from mmnet.models.heads.ctc import _ctc_nll
 from mmnet.models.sequence import TemporalConvEncoder, frame_mask
 
 TOY_MEANS = 1.5 * torch.tensor([[1.0, 0.0], [-0.5, 0.87], [-0.5, -0.87]])
@@ -186,3 +188,70 @@ def test_training_smoke_reaches_high_frame_accuracy():
         with torch.no_grad():
             accuracy = frame_accuracy(head.segment(encoder.sequence(x, lengths), lengths), frames)
     assert accuracy > 0.9, accuracy
+
+
+def test_segmental_loss_is_per_segment_ctc_plus_the_label_factor_on_the_flat_start():
+    torch.manual_seed(0)
+    head = CTCHead(4, 3, alignment="segmental").double()
+    features, lengths = torch.randn(2, 9, 4, dtype=torch.float64), torch.tensor([9, 6])
+    transcripts = [[0, 2, 1], [1, 0]]
+    loss = head.loss(features, lengths, transcripts, flat_start=True)
+    log_probs = head.log_probs(features)
+    label_log_post = head.label_log_posteriors(log_probs)
+    expected = 0.0
+    for b, sizes in ((0, [3, 3, 3]), (1, [3, 3])):  # the uniform segmentation of each transcript
+        start = 0
+        for label, size in zip(transcripts[b], sizes, strict=True):
+            piece = log_probs[b, start : start + size, None]
+            target, sizes_ = torch.tensor([[label]]), (torch.tensor([size]), torch.tensor([1]))
+            expected += nn.functional.ctc_loss(piece, target, *sizes_, blank=3, reduction="sum")
+            expected -= label_log_post[b, start : start + size, label].sum()
+            start += size
+    torch.testing.assert_close(loss, expected / 15)
+    loss.backward()
+    assert all(torch.isfinite(p.grad).all() for p in head.parameters())
+
+
+def test_segmental_training_smoke_loss_falls_and_segments_are_found():
+    """Transcripts only: Viterbi alignment with the length model, CTC within segments and the label factor;
+    decoded by explicit-duration Viterbi through the free loop."""
+    torch.manual_seed(0)
+    generator = torch.Generator().manual_seed(0)
+    encoder = TemporalConvEncoder(2, channels=16, layers=2, kernel=3, dropout=0.0)
+    head = CTCHead(encoder.out_features, 3, alignment="segmental")
+    optimizer = torch.optim.Adam([*encoder.parameters(), *head.parameters()], lr=1e-2)
+    losses = []
+    with one_thread():
+        for step in range(60):
+            x, lengths, frames = toy_batch(8, generator)
+            transcripts = [transcript_from_frames(y) for y in frames]
+            loss = head.loss(encoder.sequence(x, lengths), lengths, transcripts, flat_start=step < 5)
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            losses.append(loss.item())
+        x, lengths, frames = toy_batch(32, generator)
+        head.eval()
+        with torch.no_grad():
+            accuracy = frame_accuracy(head.decode_segments(encoder.sequence(x, lengths), lengths), frames)
+    assert all(torch.isfinite(torch.tensor(losses))) and sum(losses[-5:]) < sum(losses[:5])
+    assert accuracy > 0.9, accuracy
+
+
+def test_ctc_of_scores_that_are_not_a_log_softmax_has_the_finite_difference_gradient():
+    """torch's CTC kernels return the gradient of a folded-in log-softmax; ``_ctc_nll`` corrects it."""
+    torch.manual_seed(0)
+    shift = 0.3 * torch.randn(4, dtype=torch.float64)  # scaled likelihoods, say: rows no longer sum to 1
+    scores = (torch.randn(6, 2, 4, dtype=torch.float64).log_softmax(-1) + shift).requires_grad_()
+    targets, lengths = [[1, 2], [3]], torch.tensor([6, 4])
+    loss = _ctc_nll(scores, targets, lengths, blank=0)
+    (grad,) = torch.autograd.grad(loss, scores)
+    numeric, step = torch.zeros_like(grad), 1e-6
+    for index in itertools.product(*map(range, scores.shape)):
+        bump = torch.zeros_like(scores)
+        bump[index] = step
+        up = _ctc_nll(scores.detach() + bump, targets, lengths, blank=0)
+        down = _ctc_nll(scores.detach() - bump, targets, lengths, blank=0)
+        numeric[index] = (up - down) / (2 * step)
+    torch.testing.assert_close(grad, numeric, atol=1e-6, rtol=1e-5)
+    assert grad[4:, 1].abs().max() == 0  # padding frames get none

@@ -191,3 +191,45 @@ def test_state_priors_follow_the_training_posteriors_and_divide_the_emissions():
     valid_mean = torch.cat([head.log_emission(features)[0], head.log_emission(features)[1, :3]]).exp().mean(0)
     torch.testing.assert_close(head.log_state_prior.exp(), 0.9 * uniform.exp() + 0.1 * valid_mean)
     assert "log_state_prior" in head.state_dict()  # decoding after loading uses the trained prior
+
+
+def test_viterbi_transcript_loss_is_the_frame_loss_on_the_explicit_duration_alignment():
+    head = _identity_head(3, 2)
+    head.transcript_loss = "viterbi"
+    frames = torch.tensor([[0, 0, 0, 1, 1, 1, 1, 2, 2, 2], [2, 2, 2, 2, 0, 0, 0, -1, -1, -1]])
+    features, lengths = _clear_features(frames, 3, 2), torch.tensor([10, 7])
+    transcripts = [transcript_from_frames(y) for y in frames]
+    head.eval()  # leaves the running label prior alone
+    aligned = head.align(head.log_emission(features), lengths, transcripts)
+    assert torch.equal(aligned, frames)  # clear scores: the alignment is the truth
+    loss = head.loss(features, lengths, transcripts=transcripts)
+    torch.testing.assert_close(loss, head.loss(features, lengths, frame_labels=frames))
+    flat = head.align(head.log_emission(features), lengths, transcripts, flat_start=True)
+    assert sorted(flat[0].bincount().tolist()) == [3, 3, 4]  # the flat start: a uniform segmentation
+    with pytest.raises(ValueError, match="transcript_loss"):
+        HMMHead(4, 3, transcript_loss="viterbi!")
+
+
+def test_viterbi_training_smoke_loss_falls_and_segments_are_found():
+    torch.manual_seed(0)
+    generator = torch.Generator().manual_seed(0)
+    encoder = BiGRUEncoder(2, hidden=16, layers=1, dropout=0.0)
+    head = HMMHead(encoder.out_features, 3, states_per_label=3, transcript_loss="viterbi")
+    optimizer = torch.optim.Adam([*encoder.parameters(), *head.parameters()], lr=2e-2)
+    losses = []
+    with one_thread():
+        for step in range(40):
+            x, lengths, frames = toy_batch(16, generator)
+            transcripts = [transcript_from_frames(y) for y in frames]
+            encoded = encoder.sequence(x, lengths)
+            loss = head.loss(encoded, lengths, transcripts=transcripts, flat_start=step < 5)
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            losses.append(loss.item())
+        x, lengths, frames = toy_batch(32, generator)
+        head.eval()
+        with torch.no_grad():
+            accuracy = frame_accuracy(head.decode_segments(encoder.sequence(x, lengths), lengths), frames)
+    assert all(torch.isfinite(torch.tensor(losses))) and sum(losses[-5:]) < sum(losses[:5])
+    assert accuracy > 0.9, accuracy

@@ -120,6 +120,13 @@ def test_evaluate_writes_the_segmentation_report(cereal_runs_root, tmp_path):
         assert name in written and written[name].is_file(), name
     table = written["segmentation_table.md"].read_text()
     assert "| hmm audio a5 |" in table
+    results = json.loads((tmp_path / "sweep" / "0_hmm" / "results.json").read_text())
+    lines = written["segmentation_folds.md"].read_text().splitlines()
+    fold0 = next(line for line in lines if "| 0 |" in line)
+    cells = [c.strip() for c in fold0.strip("|").split("|")]
+    assert cells[:2] == ["hmm audio a5", "0"]
+    assert float(cells[2]) == pytest.approx(100 * results["folds"][0]["frame_accuracy"], abs=0.05)
+    assert float(cells[3]) == pytest.approx(results["folds"][0]["edit"], abs=0.05)
 
 
 def test_too_few_subjects_say_the_minimum_and_how_to_get_it(cereal_runs_root, tmp_path):
