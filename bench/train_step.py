@@ -1,0 +1,185 @@
+"""Where a categorization fold's time goes: each piece timed alone, then the whole fold as its peer.
+
+On the configured behavior's cached features (the main job's by default: ``model=fusion behavior=shake``)
+and fold 0, it times, as medians over ``--repeats`` runs after one warm-up:
+
+- loading the feature cache and building the fold's datamodule (normalisers fitted on training rows);
+- one epoch of the training loader alone (batching and normalisation, no model);
+- each modality encoder's forward and backward on one training batch, then the whole training step
+  (forward, cross-entropy, backward, Adam) in float32 and under bfloat16 autocast;
+- one pass over the validation objects (eval mode, no gradient);
+- the test predictions over interaction time (``eval.time_steps`` truncated passes);
+- writing one checkpoint;
+
+then one real fold (`mmnet.tasks.trainer.fit_and_select` and the test predictions, into a temporary
+folder), and prints each piece's estimated share of that fold (a training step times the epochs' steps,
+a validation pass per epoch plus the sanity check, ...). The rest is what Lightning, TensorBoard and
+start-up cost around them.
+
+    python bench/train_step.py [--threads N] [--repeats 10] [--no-fold] [OVERRIDE ...]
+
+Overrides are the train config's (``behavior=drop``, ``model=audio``, ``data.batch_size=10``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from hydra import compose, initialize_config_dir
+
+import mmnet.config  # noqa: F401  (registers the schemas)
+from mmnet.data.cy101.datamodule import ExplorationDataModule
+from mmnet.data.cy101.prepare import fold_features, load_features
+from mmnet.tasks.categorize.job import CategorizeJob
+from mmnet.tasks.categorize.task import CategorizeTask
+from mmnet.tasks.folds import model_options
+
+CONF = Path(__file__).resolve().parents[1] / "conf"
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    parser.add_argument("--repeats", type=int, default=10, help="timed runs per piece; the median is shown")
+    parser.add_argument("--no-fold", action="store_true", help="skip the real fold (the peer)")
+    parser.add_argument("overrides", nargs="*", help="train config overrides")
+    args = parser.parse_args(argv)
+    if args.repeats < 1:
+        parser.error("--repeats must be >= 1")
+    if args.threads is not None and args.threads < 1:
+        parser.error("--threads must be >= 1")
+    return args
+
+
+def median_seconds(work: Callable[[], object], repeats: int) -> float:
+    """Median wall time of ``work()`` over ``repeats`` runs after one untimed warm-up."""
+    work()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        work()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def once(work: Callable[[], object]) -> tuple[float, object]:
+    start = time.perf_counter()
+    out = work()
+    return time.perf_counter() - start, out
+
+
+def _task(cfg, datamodule: ExplorationDataModule, modalities: list[str]) -> CategorizeTask:
+    options = model_options(cfg) | {"modalities": modalities}
+    options.pop("schedule", None)
+    return CategorizeTask(datamodule.spec, options, lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay)
+
+
+def _step(task: CategorizeTask, optimizer: torch.optim.Optimizer, batch: dict, bf16: bool) -> None:
+    optimizer.zero_grad(set_to_none=True)
+    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+        loss = F.cross_entropy(task(batch), batch["label"])
+    loss.backward()
+    optimizer.step()
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse_args(argv)
+    if args.threads is not None:
+        torch.set_num_threads(args.threads)
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose(config_name="train", overrides=["progress=false", *args.overrides])
+    rows: list[tuple[str, float, float | None]] = []  # piece, seconds each, seconds per fold (estimated)
+
+    load_s, (_, _, features) = once(lambda: load_features(cfg))
+    fold = fold_features(cfg, features)[0]
+    modalities = [m for m in cfg.model.modalities if m in features.arrays]
+
+    def build() -> ExplorationDataModule:
+        dm = ExplorationDataModule(
+            features, fold, batch_size=cfg.data.batch_size, seed=cfg.seed, modalities=modalities
+        )
+        dm.setup()
+        return dm
+
+    datamodule_s, datamodule = once(build)
+    rows += [("feature cache load", load_s, None), ("fold datamodule (normalisers)", datamodule_s, None)]
+    train_loader = datamodule.train_dataloader()
+    steps = len(train_loader)
+    epochs = int(cfg.trainer.max_epochs)
+    loader_s = median_seconds(lambda: sum(1 for _ in train_loader), max(1, args.repeats // 5))
+    rows.append((f"training loader, one epoch ({steps} batches)", loader_s, loader_s * epochs))
+
+    batch = next(iter(train_loader))
+    task = _task(cfg, datamodule, modalities)
+    task.train()
+    for m in modalities:
+        encoder = task.model.encoders[m]
+        rows.append(
+            (
+                f"{m} encoder forward+backward",
+                median_seconds(lambda e=encoder, m=m: e(batch[m]).sum().backward(), args.repeats),
+                None,
+            )
+        )
+    optimizer = torch.optim.Adam(task.parameters(), lr=cfg.optim.lr)
+    step32 = median_seconds(lambda: _step(task, optimizer, batch, bf16=False), args.repeats)
+    step16 = median_seconds(lambda: _step(task, optimizer, batch, bf16=True), args.repeats)
+    rows.append(("training step, float32", step32, step32 * steps * epochs))
+    rows.append(("training step, bfloat16 autocast", step16, None))
+
+    task.eval()
+    val_loader = datamodule.val_dataloader()
+
+    def validate() -> None:
+        with torch.no_grad():
+            for b in val_loader:
+                task(b)
+
+    val_s = median_seconds(validate, max(1, args.repeats // 5))
+    rows.append((f"validation pass ({len(val_loader)} batches)", val_s, val_s * (epochs + 1)))
+    fractions = [float(f) for f in np.linspace(0.1, 1.0, cfg.eval.time_steps)]
+    test_loader = datamodule.test_dataloader()
+
+    def predict() -> None:
+        for b in test_loader:
+            task.probabilities(b, fractions)
+
+    predict_s = median_seconds(predict, max(1, args.repeats // 5))
+    rows.append((f"test predictions over time ({len(fractions)} truncations)", predict_s, predict_s))
+    with tempfile.TemporaryDirectory() as tmp:
+        save_s = median_seconds(lambda: torch.save(task.state_dict(), Path(tmp) / "x.ckpt"), args.repeats)
+    rows.append(("checkpoint write", save_s, save_s * 2 * epochs))
+
+    fold_s = None
+    if not args.no_fold:
+        job = CategorizeJob(cfg)
+        with tempfile.TemporaryDirectory() as tmp:
+            job.prepare(Path(tmp))
+            fold_s, _ = once(lambda: job.run_fold(fold.index, Path(tmp) / "fold0"))
+
+    print(
+        f"\n{cfg.model.name} on {cfg.behavior.name}, fold 0: batch {cfg.data.batch_size}, {steps} steps x "
+        f"{epochs} epochs, torch {torch.__version__}, {torch.get_num_threads()} thread(s)"
+    )
+    print(f"{'piece':<52} {'each ms':>10} {'per fold s':>11} {'share':>7}")
+    for name, each, per_fold in rows:
+        share = f"{100 * per_fold / fold_s:6.1f}%" if per_fold is not None and fold_s else ""
+        fold_cell = f"{per_fold:11.1f}" if per_fold is not None else ""
+        print(f"{name:<52} {each * 1e3:>10.1f} {fold_cell:>11} {share:>7}")
+    print(f"bfloat16 / float32 training step: {step16 / step32:.2f}x")
+    if fold_s:
+        accounted = sum(p for _, _, p in rows if p is not None)
+        print(f"one real fold (fit, select, test, predictions): {fold_s:.1f} s")
+        print(f"accounted for by the pieces above: {accounted:.1f} s ({100 * accounted / fold_s:.0f}%)")
+
+
+if __name__ == "__main__":
+    main()
