@@ -105,11 +105,28 @@ class CategorizeTask(BaseTask):
 
     @torch.no_grad()
     def probabilities(
-        self, batch: dict, fractions: Sequence[float] = (1.0,), modalities: Sequence[str] | None = None
+        self,
+        batch: dict,
+        fractions: Sequence[float] = (1.0,),
+        modalities: Sequence[str] | None = None,
+        max_rows: int = 64,
     ) -> torch.Tensor:
-        """Class probabilities ``[B, len(fractions), n_classes]`` with inputs truncated to each fraction."""
+        """Class probabilities ``[B, len(fractions), n_classes]`` with inputs truncated to each fraction.
+
+        The truncated copies run through the model together, ``B * len(fractions)`` rows stacked fraction
+        by fraction in chunks of at most ``max_rows`` rows (at least one fraction's ``B``): one pass
+        instead of one per fraction, the same probabilities (eval mode: every row is computed alone).
+        """
         was_training = self.training
         self.eval()
-        probs = [F.softmax(self(truncate(batch, f), modalities), dim=-1) for f in fractions]
+        streams = [m for m in MODALITIES if m in batch]
+        rows = len(batch[streams[0]])
+        per_chunk = max(1, max_rows // max(rows, 1))
+        probs = []
+        for start in range(0, len(fractions), per_chunk):
+            chunk = [truncate(batch, f) for f in fractions[start : start + per_chunk]]
+            stacked = {m: torch.cat([c[m] for c in chunk]) for m in streams}
+            logits = self(stacked, modalities)
+            probs.append(F.softmax(logits, dim=-1).unflatten(0, (len(chunk), rows)))
         self.train(was_training)
-        return torch.stack(probs, dim=1)
+        return torch.cat(probs).transpose(0, 1)
