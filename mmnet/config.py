@@ -232,6 +232,11 @@ class SegmentModelConfig:
     through its composite; CTC: best path and forced alignment); ``None``: segmental for transcripts with
     ``viterbi``, frames otherwise. ``grammar``: decode through the task's order constraints; ``None``: on
     for transcripts with ``viterbi``, ``hmm.grammar`` otherwise.
+
+    ``restarts`` (neural): train each fold that many times from different initialisations (restart ``r``
+    seeded ``seed + fold + 1000 r``; restart 0 is the single run's) and keep the one that scores best on
+    the validation recordings by the checkpoint's own criterion (`mmnet.tasks.segment.neural`): Viterbi
+    training from transcripts can settle in a wrong alignment, which the validation transcripts reveal.
     """
 
     name: str = "hmm"
@@ -248,6 +253,7 @@ class SegmentModelConfig:
     length_std: float = 0.7
     decoder: str | None = None
     grammar: bool | None = None
+    restarts: int = 1
 
 
 # --- contents: bottle data, actions, the contents classifiers --------------------------------------

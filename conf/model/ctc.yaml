@@ -19,6 +19,8 @@ warmup_epochs: 3
 length_std: 0.7
 decoder: null              # null: segmental (explicit durations); frames: best path + forced alignment
 grammar: null              # null: decode through the task grammar (order constraints of the boxes)
+restarts: 2                # trainings per fold, the best on the validation transcripts kept: Viterbi
+                           # training can settle in a wrong alignment (one fold of 8 did, seed 1)
 encoder:               # dilated residual convolutions, receptive field 29 frames (1 s at 30 Hz): local
   name: tcn            # enough that a label is predicted from its own frames, not from where it sits
   hidden: 64

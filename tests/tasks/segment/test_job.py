@@ -88,7 +88,12 @@ def test_grammar_constrained_decoding_obeys_the_grammar_with_learned_late_fusion
 
 
 @pytest.mark.parametrize(
-    "model", [["model=hmm_neural"], ["model=hmm_neural", "model.supervision=transcript"], ["model=ctc"]]
+    "model",
+    [
+        ["model=hmm_neural"],
+        ["model=hmm_neural", "model.supervision=transcript"],
+        ["model=ctc", "model.restarts=1"],
+    ],
 )
 def test_neural_models_train_select_and_decode(cereal_runs_root, tmp_path, model):
     results = train(_cfg(cereal_runs_root, tmp_path / "cache", [*model, *FAST_NEURAL]), tmp_path / "run")
@@ -98,6 +103,24 @@ def test_neural_models_train_select_and_decode(cereal_runs_root, tmp_path, model
     predictions = torch.load(fold / "predictions.pt", weights_only=True)
     for f in predictions["frames"]:
         assert f["pred"].shape == f["true"].shape and int(f["pred"].min()) >= 0
+
+
+def test_restarts_train_apart_and_the_validation_transcripts_pick_one(cereal_runs_root, tmp_path):
+    cache = tmp_path / "cache"
+    assert compose_train(["task=segment", "model=ctc"]).model.restarts == 2
+    train(_cfg(cereal_runs_root, cache, ["model=ctc", *FAST_NEURAL]), tmp_path / "run")
+    fold = tmp_path / "run" / "fold0"
+    record = json.loads((fold / "restarts.json").read_text())
+    assert record["criterion"] == "transcript edit" and len(record["scores"]) == 2
+    assert record["chosen"] == int(np.argmax(record["scores"]))
+    weights = [
+        torch.load(fold / f"restart{r}" / "checkpoints" / "best.ckpt", weights_only=False)["state_dict"]
+        for r in range(2)
+    ]
+    assert any(not torch.equal(weights[0][k], weights[1][k]) for k in weights[0])  # other seeds
+    train(_cfg(cereal_runs_root, cache, ["model=ctc", "model.restarts=1", *FAST_NEURAL]), tmp_path / "one")
+    single = torch.load(tmp_path / "one" / "fold0" / "checkpoints" / "best.ckpt", weights_only=False)
+    assert all(torch.equal(single["state_dict"][k], v) for k, v in weights[0].items())  # restart 0 = one run
 
 
 def test_neural_late_fusion_is_refused_with_a_clear_error(cereal_runs_root, tmp_path):
