@@ -17,6 +17,7 @@ defaults:
 seed: 0
 cache_dir: .cache/features   # preprocessed features, reused across runs
 workers: 0                   # processes for generation and features; 0 = one per core
+threads: null                # torch threads; null: cores / parallel sweep jobs, or torch's default
 progress: true
 output_dir: ${hydra:runtime.output_dir}
 eval:

@@ -464,6 +464,9 @@ class TrainConfig:
     ``/segmenter_schema@_here_``, ``/contents_schema@_here_``, ``/grounding_schema@_here_``), so their
     keys are checked too (`tests/test_config.py` fails on a YAML that forgets it). ``behavior`` applies
     to exploration data only; ``action`` and ``target`` (``content`` or ``content_fill``) to bottle data.
+    ``threads``: torch's intra-op threads for the run (`mmnet.run.configure_threads`); null: the
+    machine's cores shared among the jobs of a parallel sweep (``hydra/launcher=parallel``), torch's
+    default otherwise.
     """
 
     task: TaskConfig = field(default_factory=TaskConfig)
@@ -481,6 +484,7 @@ class TrainConfig:
     seed: int = 0
     cache_dir: str = ".cache/features"
     workers: int = 0
+    threads: int | None = None
     progress: bool = True
 
 

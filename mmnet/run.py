@@ -12,6 +12,9 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+import torch
+from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
 from omegaconf import DictConfig
 
 from mmnet.data.problems import DatasetError
@@ -25,15 +28,48 @@ JOBS = {"categorize": CategorizeJob, "segment": SegmentJob, "contents": Contents
 """task.name -> the family's job."""
 
 
+def parallel_jobs() -> int | None:
+    """How many jobs of this Hydra multirun run at once on this machine: the joblib launcher's
+    ``n_jobs`` (``hydra/launcher=parallel``); None outside a multirun or with another launcher."""
+    if not HydraConfig.initialized():
+        return None
+    hydra_cfg = HydraConfig.get()
+    if hydra_cfg.mode != RunMode.MULTIRUN or "joblib" not in str(hydra_cfg.launcher.get("_target_", "")):
+        return None
+    jobs = int(hydra_cfg.launcher.get("n_jobs", 1))
+    return jobs if jobs > 0 else os.cpu_count() or 1
+
+
+def configure_threads(threads: int | None, jobs: int | None = None, cores: int | None = None) -> int:
+    """Set torch's intra-op threads and return them: ``threads`` when given; otherwise, with ``jobs``
+    processes sharing the machine, an equal share of its ``cores`` (at least 1): torch in each would
+    otherwise start a thread per core, and processes whose threads outnumber the cores stall each other
+    several times over; otherwise torch's default.
+
+    Raises:
+        ValueError: for ``threads`` below 1.
+    """
+    if threads is not None:
+        if int(threads) < 1:
+            raise ValueError(f"threads={threads}: expected a positive number of torch threads, or null")
+        torch.set_num_threads(int(threads))
+    elif jobs is not None and jobs > 1:
+        cores = cores or len(os.sched_getaffinity(0))
+        torch.set_num_threads(max(1, cores // jobs))
+    return torch.get_num_threads()
+
+
 def train(cfg: DictConfig, output_dir: Path | str | None = None) -> dict:
     """Run the configured task's folds, write ``results.json``; returns the results (``{}`` when the model
-    has nothing to train on the data, or on the non-zero ranks of a distributed run).
+    has nothing to train on the data, or on the non-zero ranks of a distributed run). Torch's threads
+    are set first (:func:`configure_threads` from ``cfg.threads``).
 
     Raises:
         ValueError: for an unknown ``task.name``.
     """
     if cfg.task.name not in JOBS:
         raise ValueError(f"task.name={cfg.task.name!r}: expected one of {sorted(JOBS)}")
+    configure_threads(cfg.get("threads"), parallel_jobs())
     run_dir = Path(output_dir) if output_dir is not None else Path(cfg.output_dir)
     return cross_validate(JOBS[cfg.task.name](cfg), run_dir)
 

@@ -1,5 +1,5 @@
 # Sweep jobs in parallel processes on this machine: python train.py -m hydra/launcher=parallel ...
-# Each job trains with the cores it is given; n_jobs x torch threads should not exceed the machine's cores.
+# Each job gets an equal share of the cores as torch threads (`threads: null`; set `threads` to override).
 defaults:
   - joblib
 n_jobs: 2

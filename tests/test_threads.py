@@ -1,0 +1,42 @@
+"""Torch's thread count follows ``threads``, or an equal share of the cores among parallel sweep jobs."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+import mmnet.run
+from mmnet.run import configure_threads, parallel_jobs, train
+from tests.configs import compose_train
+
+
+@pytest.fixture
+def restore_threads():
+    before = torch.get_num_threads()
+    yield
+    torch.set_num_threads(before)
+
+
+def test_threads_are_set_explicitly_or_shared_among_parallel_jobs(restore_threads):
+    assert configure_threads(1) == torch.get_num_threads() == 1
+    assert configure_threads(None, jobs=2, cores=4) == 2
+    assert configure_threads(None, jobs=4, cores=2) == 1  # never below one
+    assert configure_threads(3, jobs=2, cores=2) == 3  # an explicit setting wins
+    before = torch.get_num_threads()
+    assert configure_threads(None, jobs=None) == before  # outside a parallel sweep: left as it is
+    assert configure_threads(None, jobs=1, cores=8) == before
+    with pytest.raises(ValueError, match="threads=0"):
+        configure_threads(0)
+    assert parallel_jobs() is None  # not inside a Hydra multirun
+
+
+def test_train_honours_the_thread_setting_before_any_fold(restore_threads, monkeypatch):
+    seen = []
+
+    def record(job, run_dir):
+        seen.append(torch.get_num_threads())
+
+    monkeypatch.setattr(mmnet.run, "cross_validate", record)
+    torch.set_num_threads(2)
+    train(compose_train(["threads=1"]), "unused")
+    assert seen == [1]
