@@ -75,8 +75,9 @@ class SegmentRun:
 
 def _label(path: Path, results: dict) -> str:
     """``hmm audio a5``, ``hmm audio+pose d early a5``, ``ctc audio+pose d early a5 grammar transcript
-    viterbi``: grammar where decoding goes through the task grammar, and the transcript loss of
-    transcript-supervised runs (``forward`` for runs older than the option, which trained that way)."""
+    viterbi 2 restarts``: grammar where decoding goes through the task grammar, the transcript loss of
+    transcript-supervised runs (``forward`` for runs older than the option, which trained that way), and
+    the trainings per fold where there were several."""
     cfg_path = path / ".hydra" / "config.yaml"
     cfg = OmegaConf.load(cfg_path) if cfg_path.is_file() else None
     modalities = results.get("modalities", [])
@@ -93,6 +94,8 @@ def _label(path: Path, results: dict) -> str:
         parts.append("grammar")
     if model.get("supervision") == "transcript":
         parts.append(f"transcript {model.get('transcript_loss') or 'forward'}")
+    if int(model.get("restarts") or 1) > 1:
+        parts.append(f"{model['restarts']} restarts")
     if len(results.get("classes", [])) == 3:
         parts.append("3 classes")
     if results.get("cv") == "random":
