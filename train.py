@@ -5,13 +5,14 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 import mmnet.config  # noqa: F401  (registers the schemas)
-from mmnet.run import reported_errors, train
+from mmnet.run import objective, reported_errors, train
 
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="train")
-def main(cfg: DictConfig) -> None:
+def main(cfg: DictConfig) -> float | None:
+    """Returns the run's objective for a hyper-parameter sweeper (`mmnet.run.objective`)."""
     with reported_errors():
-        train(cfg, HydraConfig.get().runtime.output_dir)
+        return objective(train(cfg, HydraConfig.get().runtime.output_dir))
 
 
 if __name__ == "__main__":

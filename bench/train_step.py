@@ -8,7 +8,8 @@ and fold 0, it times, as medians over ``--repeats`` runs after one warm-up:
 - each modality encoder's forward and backward on one training batch, then the whole training step
   (forward, cross-entropy, backward, Adam) in float32 and under bfloat16 autocast;
 - one pass over the validation objects (eval mode, no gradient);
-- the test predictions over interaction time (``eval.time_steps`` truncated passes);
+- the test predictions over interaction time (``eval.time_steps`` truncations stacked into one pass),
+  against one pass per truncation;
 - writing one checkpoint;
 
 then one real fold (`mmnet.tasks.trainer.fit_and_select` and the test predictions, into a temporary
@@ -39,7 +40,7 @@ import mmnet.config  # noqa: F401  (registers the schemas)
 from mmnet.data.cy101.datamodule import ExplorationDataModule
 from mmnet.data.cy101.prepare import fold_features, load_features
 from mmnet.tasks.categorize.job import CategorizeJob
-from mmnet.tasks.categorize.task import CategorizeTask
+from mmnet.tasks.categorize.task import CategorizeTask, truncate
 from mmnet.tasks.folds import model_options
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
@@ -152,8 +153,15 @@ def main(argv: list[str] | None = None) -> None:
         for b in test_loader:
             task.probabilities(b, fractions)
 
+    def predict_one_pass_per_fraction() -> None:  # the peer: what the fold did before the stacked pass
+        with torch.no_grad():
+            for b in test_loader:
+                torch.stack([F.softmax(task(truncate(b, f)), dim=-1) for f in fractions], dim=1)
+
     predict_s = median_seconds(predict, max(1, args.repeats // 5))
-    rows.append((f"test predictions over time ({len(fractions)} truncations)", predict_s, predict_s))
+    per_fraction_s = median_seconds(predict_one_pass_per_fraction, max(1, args.repeats // 5))
+    rows.append((f"test predictions over time, {len(fractions)} truncations stacked", predict_s, predict_s))
+    rows.append(("  the same, one pass per truncation (peer)", per_fraction_s, None))
     with tempfile.TemporaryDirectory() as tmp:
         save_s = median_seconds(lambda: torch.save(task.state_dict(), Path(tmp) / "x.ckpt"), args.repeats)
     rows.append(("checkpoint write", save_s, save_s * 2 * epochs))
@@ -175,6 +183,7 @@ def main(argv: list[str] | None = None) -> None:
         fold_cell = f"{per_fold:11.1f}" if per_fold is not None else ""
         print(f"{name:<52} {each * 1e3:>10.1f} {fold_cell:>11} {share:>7}")
     print(f"bfloat16 / float32 training step: {step16 / step32:.2f}x")
+    print(f"predictions over time, one pass per truncation / stacked: {per_fraction_s / predict_s:.2f}x")
     if fold_s:
         accounted = sum(p for _, _, p in rows if p is not None)
         print(f"one real fold (fit, select, test, predictions): {fold_s:.1f} s")

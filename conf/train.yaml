@@ -13,6 +13,7 @@ defaults:
   - _self_
   - experiment: null
   - optional experiment_for@_global_: ${task}_${experiment}   # an experiment's part for one task family
+  - hparams_search: null   # fusion_optuna: python train.py -m hparams_search=fusion_optuna
 
 seed: 0
 cache_dir: .cache/features   # preprocessed features, reused across runs

@@ -15,11 +15,12 @@ composed node is typed.
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, field
 from typing import Any
 
 from hydra.core.config_store import ConfigStore
-from omegaconf import MISSING
+from omegaconf import MISSING, OmegaConf
 
 from mmnet.data.cy101.features import ExplorationFeatures
 from mmnet.data.cy101.handcrafted import HandcraftedFeatures
@@ -529,11 +530,19 @@ group's ``--help`` choices list them; a YAML in a group includes its schema with
 its own package: ``- /<name>@_here_``."""
 
 
+def digest(text: str) -> str:
+    """The first 12 hex digits of the SHA-1 of ``text``: ``${digest:...}`` in a config, e.g. a folder name
+    that stands for a long override list (a search trial's ``${hydra.job.override_dirname}``)."""
+    return hashlib.sha1(str(text).encode()).hexdigest()[:12]
+
+
 def register() -> None:
-    """Register the schemas (idempotent); `train.py`, `evaluate.py` and the tests call it before composing."""
+    """Register the schemas and the ``digest`` resolver (idempotent); `train.py`, `evaluate.py` and the
+    tests call it before composing."""
     store = ConfigStore.instance()
     for name, node in SCHEMAS.items():
         store.store(name=name, node=node)
+    OmegaConf.register_new_resolver("digest", digest, replace=True)
 
 
 register()

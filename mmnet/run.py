@@ -74,6 +74,14 @@ def train(cfg: DictConfig, output_dir: Path | str | None = None) -> dict:
     return cross_validate(JOBS[cfg.task.name](cfg), run_dir)
 
 
+def objective(results: dict) -> float | None:
+    """What a hyper-parameter search maximises: the mean over folds of the selected models' accuracy on
+    the validation objects (``results["val_accuracy"]``), never a test score; None when the run has no
+    validation (``cv.validation=none``) or is not a categorization run."""
+    value = results.get("val_accuracy") if results else None
+    return float(value["mean"]) if value else None
+
+
 @contextmanager
 def reported_errors() -> Iterator[None]:
     """Bad input ends an entry point with its message alone (every path and what was expected, and the

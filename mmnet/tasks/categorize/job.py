@@ -2,8 +2,10 @@
 
 Each fold trains a `CategorizeTask` with Lightning, selects the checkpoint on the fold's validation
 objects, tests it on the held-out objects, and saves per-example predictions (``fold<k>/predictions.pt``:
-probabilities, also with the inputs truncated to 10%, 20%, ... of the interaction) and metrics
-(``fold<k>/metrics.json``). ``results.json`` holds per-fold and mean +- std accuracy and macro F1.
+probabilities, also with the inputs truncated to 10%, 20%, ... of the interaction; the validation
+objects' in ``fold<k>/val_predictions.pt``) and metrics (``fold<k>/metrics.json``, the validation
+accuracy and macro F1 under ``val``). ``results.json`` holds per-fold and mean +- std accuracy and macro
+F1, and the validation accuracy (``val_accuracy``: what a hyper-parameter search maximises).
 
 A model of ``kind: svm`` (``model=svm``, the SVM baseline of the paper's Table I) is fitted instead by
 `mmnet.tasks.categorize.svm` on hand-crafted features, with no Lightning: the same folds, the same files
@@ -66,13 +68,16 @@ def _print_summary(info: dict) -> None:
             console.print(f"  {p['recording']}: {p['path']} ({p['kind']}; expected {p['expected']})")
 
 
-def _predict(task: CategorizeTask, datamodule: ExplorationDataModule, fractions: list[float]) -> dict:
-    """Per test example: object, execution, label, probabilities, and probabilities over interaction time."""
+def _predict(
+    task: CategorizeTask, datamodule: ExplorationDataModule, fractions: list[float], split: str = "test"
+) -> dict:
+    """Per example of ``split``: object, execution, label, probabilities, and probabilities over
+    interaction time (at ``fractions`` of it)."""
     task.eval()
     objects, executions, ids, labels, over_time = [], [], [], [], []
-    rows = datamodule.fold.test
+    rows = getattr(datamodule.fold, split)
     features = datamodule.features
-    for batch in datamodule.test_dataloader():
+    for batch in datamodule.loader(split, shuffle=False):
         batch = {k: v.to(task.device) if torch.is_tensor(v) else v for k, v in batch.items()}
         over_time.append(task.probabilities(batch, fractions).cpu())
         labels.append(batch["label"].cpu())
@@ -174,6 +179,12 @@ class CategorizeJob:
             "train_objects": list(fold.train_groups),
             **fold_metrics(predictions),
         }
+        if len(fold.val):  # the selected model on the validation objects (none with cv.validation=none)
+            val_predictions = _predict(task, datamodule, [1.0], split="val")
+            save_torch(fold_dir / "val_predictions.pt", val_predictions)
+            scores = fold_metrics(val_predictions)
+            metrics["val"] = {"accuracy": scores["accuracy"], "macro_f1": scores["macro_f1"]}
+            metrics["val_accuracy"] = scores["accuracy"]
         if trainer is not None:
             _log_test_metrics(trainer.logger.experiment, trainer.global_step, metrics, predictions["classes"])
         else:  # the late schedule trains nothing of its own
@@ -262,7 +273,10 @@ class CategorizeJob:
         return {
             "classes": self.data.features.classes,
             "folds": per_fold,
-            **summarize(per_fold, ("accuracy", "macro_f1", *(f"accuracy_{m}" for m in self.modalities))),
+            **summarize(
+                per_fold,
+                ("accuracy", "macro_f1", "val_accuracy", *(f"accuracy_{m}" for m in self.modalities)),
+            ),
             "behavior": self.data.behavior.name,
             "model": self.cfg.model.name,
             "data": self.cfg.data.name,
