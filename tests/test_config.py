@@ -18,6 +18,7 @@ from hydra.errors import ConfigCompositionException
 from omegaconf import DictConfig, OmegaConf
 
 import mmnet.config as schemas
+from tests.configs import compose_train
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 
@@ -196,3 +197,15 @@ def test_schemas_are_no_group_s_choices():
         loader = GlobalHydra.instance().config_loader()
         for group in _groups():
             assert sorted(loader.get_group_options(group)) == _options(group), group
+
+
+def test_the_gpu_trainer_sets_bf16_pinned_memory_and_workers_for_any_experiment():
+    for extra in ([], ["experiment=paper"], ["task=segment"]):
+        cfg = compose_train(["trainer=gpu", *extra])
+        assert (cfg.trainer.accelerator, cfg.trainer.devices, cfg.trainer.precision) == (
+            "gpu",
+            1,
+            "bf16-mixed",
+        )
+        assert cfg.data.pin_memory and cfg.data.num_workers > 0
+    assert compose_train(["trainer=gpu", "experiment=paper"]).trainer.max_epochs == 100
