@@ -6,7 +6,8 @@ and fold 0, it times, as medians over ``--repeats`` runs after one warm-up:
 - loading the feature cache and building the fold's datamodule (normalisers fitted on training rows);
 - one epoch of the training loader alone (batching and normalisation, no model);
 - each modality encoder's forward and backward on one training batch, then the whole training step
-  (forward, cross-entropy, backward, Adam) in float32 and under bfloat16 autocast;
+  (forward, cross-entropy, backward, Adam) in float32 and under bfloat16 autocast, with the tasks' fused
+  Adam against the per-parameter loop (and the Adam step alone, both ways);
 - one pass over the validation objects (eval mode, no gradient);
 - the test predictions over interaction time (``eval.time_steps`` truncations stacked into one pass),
   against one pass per truncation;
@@ -130,11 +131,20 @@ def main(argv: list[str] | None = None) -> None:
                 None,
             )
         )
-    optimizer = torch.optim.Adam(task.parameters(), lr=cfg.optim.lr)
+    optimizer = task.configure_optimizers()  # fused Adam (mmnet.tasks.base.adam)
+    loop = torch.optim.Adam(task.parameters(), lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay)
     step32 = median_seconds(lambda: _step(task, optimizer, batch, bf16=False), args.repeats)
+    step_loop = median_seconds(lambda: _step(task, loop, batch, bf16=False), args.repeats)
     step16 = median_seconds(lambda: _step(task, optimizer, batch, bf16=True), args.repeats)
-    rows.append(("training step, float32", step32, step32 * steps * epochs))
-    rows.append(("training step, bfloat16 autocast", step16, None))
+    for p in task.parameters():
+        p.grad = torch.randn_like(p)
+    adam_fused = median_seconds(optimizer.step, args.repeats)
+    adam_loop = median_seconds(loop.step, args.repeats)
+    rows.append(("training step, float32, fused Adam", step32, step32 * steps * epochs))
+    rows.append(("  the same with the per-parameter Adam loop (peer)", step_loop, None))
+    rows.append(("  Adam step alone, fused", adam_fused, None))
+    rows.append(("  Adam step alone, per-parameter loop (peer)", adam_loop, None))
+    rows.append(("training step, bfloat16 autocast, fused Adam", step16, None))
 
     task.eval()
     val_loader = datamodule.val_dataloader()
@@ -177,12 +187,14 @@ def main(argv: list[str] | None = None) -> None:
         f"\n{cfg.model.name} on {cfg.behavior.name}, fold 0: batch {cfg.data.batch_size}, {steps} steps x "
         f"{epochs} epochs, torch {torch.__version__}, {torch.get_num_threads()} thread(s)"
     )
-    print(f"{'piece':<52} {'each ms':>10} {'per fold s':>11} {'share':>7}")
+    print(f"{'piece':<56} {'each ms':>10} {'per fold s':>11} {'share':>7}")
     for name, each, per_fold in rows:
         share = f"{100 * per_fold / fold_s:6.1f}%" if per_fold is not None and fold_s else ""
         fold_cell = f"{per_fold:11.1f}" if per_fold is not None else ""
-        print(f"{name:<52} {each * 1e3:>10.1f} {fold_cell:>11} {share:>7}")
+        print(f"{name:<56} {each * 1e3:>10.1f} {fold_cell:>11} {share:>7}")
     print(f"bfloat16 / float32 training step: {step16 / step32:.2f}x")
+    print(f"training step, Adam loop / fused: {step_loop / step32:.2f}x")
+    print(f"Adam step alone, loop / fused: {adam_loop / adam_fused:.2f}x")
     print(f"predictions over time, one pass per truncation / stacked: {per_fraction_s / predict_s:.2f}x")
     if fold_s:
         accounted = sum(p for _, _, p in rows if p is not None)

@@ -84,10 +84,6 @@ class CategorizeTask(BaseTask):
                 module.eval()
         return self
 
-    def configure_optimizers(self) -> torch.optim.Optimizer:
-        trainable = [p for p in self.parameters() if p.requires_grad]
-        return torch.optim.Adam(trainable, lr=self.hparams.lr, weight_decay=self.hparams.weight_decay)
-
     def configure_metrics(self) -> MetricCollection:
         n = len(self.classes)
         return MetricCollection(
