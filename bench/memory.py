@@ -6,7 +6,8 @@ children of a fresh wrapper process, so one run's peak never hides another's). T
 one epoch, which passes every stage whose memory scales with the data (generation, the feature cache,
 normalisation, a training epoch, validation, the test predictions over time); ``--full`` runs the whole
 five-fold job. Sizes are CY101's 5 objects per category and ``data.generate.objects_per_category=10``,
-each generated once into its own folder under ``--data``.
+each generated once into its own folder under ``--data``; the object folds hold out one object of each
+category, so the doubled set has ``cv.k=10`` folds (of which one is run without ``--full``).
 
     python bench/memory.py [--data data/memory] [--full] [OVERRIDE ...]
 """
@@ -48,6 +49,7 @@ def peak_of(objects: int, args: argparse.Namespace, out: Path) -> dict:
         str(ROOT / "train.py"),
         f"data.root={args.data / f'objects{objects}'}",
         f"data.generate.objects_per_category={objects}",
+        f"cv.k={objects}",  # object folds hold out one object per category: k is the objects per category
         f"cache_dir={args.data / 'cache'}",
         "progress=false",
         f"hydra.run.dir={out / f'objects{objects}'}",

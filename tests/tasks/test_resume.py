@@ -51,10 +51,10 @@ def killing_trainer(*args, **kwargs):
 trainer_module.make_trainer = killing_trainer
 
 predict, run_fold = job._predict, job.CategorizeJob.run_fold
-def killing_predict(task, datamodule, fractions):
-    if point == "testing" and datamodule.fold.index == 1:
+def killing_predict(task, datamodule, fractions, split="test"):
+    if point == "testing" and split == "test" and datamodule.fold.index == 1:
         kill()
-    return predict(task, datamodule, fractions)
+    return predict(task, datamodule, fractions, split)
 def killing_run_fold(self, index, fold_dir):
     if point == "between-folds" and index == 1:
         kill()
