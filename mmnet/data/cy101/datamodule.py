@@ -23,6 +23,7 @@ from torch.utils.data import Dataset
 
 from mmnet.data.cy101.featureset import FeatureSet
 from mmnet.data.datamodule import FoldDataModule
+from mmnet.data.memmaps import copy_rows
 from mmnet.data.normalize import Standardizer
 from mmnet.data.splits import Fold
 from mmnet.spec import ModalitySpec, Spec
@@ -41,7 +42,8 @@ def fit_normalizers(
     modalities: Sequence[str] | None = None,
     chunk_rows: int = 64,
 ) -> Normalizers:
-    """Per-channel statistics over ``rows``, reading ``chunk_rows`` rows at a time (memmaps stay on disk).
+    """Per-channel statistics over ``rows``, reading ``chunk_rows`` rows at a time (memmapped pages are
+    released once read: `mmnet.data.memmaps`).
 
     Args:
         features: the feature set.
@@ -63,9 +65,10 @@ def fit_normalizers(
     for name in _check_modalities(features, modalities):
         array = features.arrays[name]
         if name == VISION:
-            stats[name] = Standardizer.fit_pixels(array[chunk] for chunk in chunks)
+            stats[name] = Standardizer.fit_pixels(copy_rows(array, chunk) for chunk in chunks)
         else:  # [n, ..., T]: over rows and time
-            stats[name] = Standardizer.fit((array[chunk] for chunk in chunks), axes=(0, array.ndim - 1))
+            parts = (copy_rows(array, chunk) for chunk in chunks)
+            stats[name] = Standardizer.fit(parts, axes=(0, array.ndim - 1))
     return stats
 
 
@@ -121,7 +124,8 @@ class FeatureDataset(Dataset):
         row = int(self.rows[i])
         sample: dict[str, torch.Tensor | str | int] = {}
         for name, array in self.arrays.items():
-            x = np.array(array[row]) if name == VISION else self.normalizers[name](array[row])
+            x = copy_rows(array, row)  # memmapped pages released once read (mmnet.data.memmaps)
+            x = x if name == VISION else self.normalizers[name](x)
             sample[name] = torch.from_numpy(x)
         sample["label"] = torch.tensor(self.labels[row], dtype=torch.int64)
         sample["object"] = self.objects[row]
