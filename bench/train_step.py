@@ -9,8 +9,8 @@ and fold 0, it times, as medians over ``--repeats`` runs after one warm-up:
   (forward, cross-entropy, backward, Adam) in float32 and under bfloat16 autocast, with the tasks' fused
   Adam against the per-parameter loop (and the Adam step alone, both ways);
 - one pass over the validation objects (eval mode, no gradient);
-- the test predictions over interaction time (``eval.time_steps`` truncations stacked into one pass),
-  against one pass per truncation;
+- the test predictions over interaction time (``eval.time_steps`` truncations, one pass each), against
+  the truncations of a batch stacked into one pass;
 - writing one checkpoint;
 
 then one real fold (`mmnet.tasks.trainer.fit_and_select` and the test predictions, into a temporary
@@ -41,7 +41,7 @@ import mmnet.config  # noqa: F401  (registers the schemas)
 from mmnet.data.cy101.datamodule import ExplorationDataModule
 from mmnet.data.cy101.prepare import fold_features, load_features
 from mmnet.tasks.categorize.job import CategorizeJob
-from mmnet.tasks.categorize.task import CategorizeTask, truncate
+from mmnet.tasks.categorize.task import CategorizeTask
 from mmnet.tasks.folds import model_options
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
@@ -159,19 +159,18 @@ def main(argv: list[str] | None = None) -> None:
     fractions = [float(f) for f in np.linspace(0.1, 1.0, cfg.eval.time_steps)]
     test_loader = datamodule.test_dataloader()
 
-    def predict() -> None:
+    def predict() -> None:  # what the fold does: one pass per truncation
         for b in test_loader:
             task.probabilities(b, fractions)
 
-    def predict_one_pass_per_fraction() -> None:  # the peer: what the fold did before the stacked pass
-        with torch.no_grad():
-            for b in test_loader:
-                torch.stack([F.softmax(task(truncate(b, f)), dim=-1) for f in fractions], dim=1)
+    def predict_stacked() -> None:  # the peer: the truncations of a batch stacked into one pass
+        for b in test_loader:
+            task.probabilities(b, fractions, max_rows=len(fractions) * len(b["label"]))
 
     predict_s = median_seconds(predict, max(1, args.repeats // 5))
-    per_fraction_s = median_seconds(predict_one_pass_per_fraction, max(1, args.repeats // 5))
-    rows.append((f"test predictions over time, {len(fractions)} truncations stacked", predict_s, predict_s))
-    rows.append(("  the same, one pass per truncation (peer)", per_fraction_s, None))
+    stacked_s = median_seconds(predict_stacked, max(1, args.repeats // 5))
+    rows.append((f"test predictions over time, {len(fractions)} truncations", predict_s, predict_s))
+    rows.append(("  the same, the truncations stacked in one pass (peer)", stacked_s, None))
     with tempfile.TemporaryDirectory() as tmp:
         save_s = median_seconds(lambda: torch.save(task.state_dict(), Path(tmp) / "x.ckpt"), args.repeats)
     rows.append(("checkpoint write", save_s, save_s * 2 * epochs))
@@ -195,7 +194,7 @@ def main(argv: list[str] | None = None) -> None:
     print(f"bfloat16 / float32 training step: {step16 / step32:.2f}x")
     print(f"training step, Adam loop / fused: {step_loop / step32:.2f}x")
     print(f"Adam step alone, loop / fused: {adam_loop / adam_fused:.2f}x")
-    print(f"predictions over time, one pass per truncation / stacked: {per_fraction_s / predict_s:.2f}x")
+    print(f"predictions over time, stacked / one pass per truncation: {stacked_s / predict_s:.2f}x")
     if fold_s:
         accounted = sum(p for _, _, p in rows if p is not None)
         print(f"one real fold (fit, select, test, predictions): {fold_s:.1f} s")

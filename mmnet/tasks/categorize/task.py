@@ -105,19 +105,21 @@ class CategorizeTask(BaseTask):
         batch: dict,
         fractions: Sequence[float] = (1.0,),
         modalities: Sequence[str] | None = None,
-        max_rows: int = 64,
+        max_rows: int | None = None,
     ) -> torch.Tensor:
         """Class probabilities ``[B, len(fractions), n_classes]`` with inputs truncated to each fraction.
 
-        The truncated copies run through the model together, ``B * len(fractions)`` rows stacked fraction
-        by fraction in chunks of at most ``max_rows`` rows (at least one fraction's ``B``): one pass
-        instead of one per fraction, the same probabilities (eval mode: every row is computed alone).
+        ``max_rows`` None: one pass per fraction, the fastest on this project's 2-core CPU (stacking the
+        ten truncations of a batch of 5 took 1.5x as long, `bench/train_step.py`); an int stacks the
+        truncated copies, ``B * len(fractions)`` rows fraction by fraction, into passes of at most
+        ``max_rows`` rows (at least one fraction's ``B``), which a GPU runs faster. Either way the same
+        probabilities (eval mode: every row is computed alone).
         """
         was_training = self.training
         self.eval()
         streams = [m for m in MODALITIES if m in batch]
         rows = len(batch[streams[0]])
-        per_chunk = max(1, max_rows // max(rows, 1))
+        per_chunk = 1 if max_rows is None else max(1, max_rows // max(rows, 1))
         probs = []
         for start in range(0, len(fractions), per_chunk):
             chunk = [truncate(batch, f) for f in fractions[start : start + per_chunk]]

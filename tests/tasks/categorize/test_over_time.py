@@ -40,7 +40,7 @@ def test_one_stacked_pass_gives_one_pass_per_truncation(fusion_batch):
         one_by_one = torch.stack([F.softmax(task(truncate(batch, f)), dim=-1) for f in FRACTIONS], dim=1)
     rows = len(batch["label"])
     assert one_by_one.shape == (rows, len(FRACTIONS), len(task.classes))
-    for max_rows in (1, rows, 3 * rows, 1000):  # one fraction per chunk, exact chunks, all at once
+    for max_rows in (None, 1, rows, 3 * rows, 1000):  # one fraction per pass, exact chunks, all at once
         stacked = task.probabilities(batch, FRACTIONS, max_rows=max_rows)
         torch.testing.assert_close(stacked, one_by_one, atol=1e-6, rtol=1e-5)
     assert not torch.allclose(one_by_one[:, 0], one_by_one[:, -1])  # the truncations differ
