@@ -95,9 +95,9 @@ def adam(parameters, lr: float, weight_decay: float) -> torch.optim.Adam:
     per step where every one is a floating tensor on the CPU or CUDA.
 
     The fused update is Adam's own, up to float rounding (parameters within 5e-6 of the per-parameter
-    loop's after 200 float32 steps), and far faster where a model has a big layer: the haptic network's
-    9.2 M-weight linear layer made the loop's step 202 ms against 37 ms fused on this 2-core CPU
-    (`bench/train_step.py` times both).
+    loop's after 200 float32 steps), and far faster where a model has a big layer: with the haptic
+    network's 9.2 M-weight linear layer, the main job's Adam step took 40.6 ms as a loop against 5.2 ms
+    fused on this 2-core CPU (`bench/train_step.py` times both).
     """
     trainable = [p for p in parameters if p.requires_grad]
     fused = all(p.is_floating_point() and p.device.type in ("cpu", "cuda") for p in trainable)
