@@ -18,7 +18,8 @@ defaults:
 seed: 0
 cache_dir: .cache/features   # preprocessed features, reused across runs
 workers: 0                   # processes for generation and features; 0 = one per core
-threads: null                # torch threads; null: cores / parallel sweep jobs, or torch's default
+threads: null                # torch threads of each process; null: its share of the cores (parallel sweep jobs, parallel folds)
+parallel_folds: null         # folds trained at once, one torch thread each; null: one per core on a CPU (at most 5), 1 on a GPU
 progress: true
 output_dir: ${hydra:runtime.output_dir}
 eval:

@@ -465,9 +465,11 @@ class TrainConfig:
     ``/segmenter_schema@_here_``, ``/contents_schema@_here_``, ``/grounding_schema@_here_``), so their
     keys are checked too (`tests/test_config.py` fails on a YAML that forgets it). ``behavior`` applies
     to exploration data only; ``action`` and ``target`` (``content`` or ``content_fill``) to bottle data.
-    ``threads``: torch's intra-op threads for the run (`mmnet.run.configure_threads`); null: the
-    machine's cores shared among the jobs of a parallel sweep (``hydra/launcher=parallel``), torch's
-    default otherwise.
+    ``threads``: torch's intra-op threads of each of the run's processes (`mmnet.run.configure_threads`);
+    null: the machine's cores shared among the jobs of a parallel sweep (``hydra/launcher=parallel``) and
+    the folds that train at once. ``parallel_folds``: folds trained at once, each in a forked process
+    (`mmnet.run.fold_workers`); null: one per core of this job's share on a CPU (at most 5), 1 on an
+    accelerator or in a distributed run.
     """
 
     task: TaskConfig = field(default_factory=TaskConfig)
@@ -486,6 +488,7 @@ class TrainConfig:
     cache_dir: str = ".cache/features"
     workers: int = 0
     threads: int | None = None
+    parallel_folds: int | None = None
     progress: bool = True
 
 

@@ -27,6 +27,10 @@ from mmnet.tasks.sort.job import SortJob
 JOBS = {"categorize": CategorizeJob, "segment": SegmentJob, "contents": ContentsJob, "sort": SortJob}
 """task.name -> the family's job."""
 
+MAX_FOLD_WORKERS = 5
+"""Folds at once when ``parallel_folds`` is null: the object folds of the main protocol; more processes
+would each hold a copy of the model for no fold to run."""
+
 
 def parallel_jobs() -> int | None:
     """How many jobs of this Hydra multirun run at once on this machine: the joblib launcher's
@@ -62,7 +66,8 @@ def configure_threads(threads: int | None, jobs: int | None = None, cores: int |
 def train(cfg: DictConfig, output_dir: Path | str | None = None) -> dict:
     """Run the configured task's folds, write ``results.json``; returns the results (``{}`` when the model
     has nothing to train on the data, or on the non-zero ranks of a distributed run). Torch's threads
-    are set first (:func:`configure_threads` from ``cfg.threads``).
+    are set first (:func:`configure_threads` from ``cfg.threads``); :func:`fold_workers` folds train at
+    once, each in a process of one thread.
 
     Raises:
         ValueError: for an unknown ``task.name``.
@@ -70,8 +75,42 @@ def train(cfg: DictConfig, output_dir: Path | str | None = None) -> dict:
     if cfg.task.name not in JOBS:
         raise ValueError(f"task.name={cfg.task.name!r}: expected one of {sorted(JOBS)}")
     configure_threads(cfg.get("threads"), parallel_jobs())
+    workers = fold_workers(cfg, parallel_jobs() or 1)
     run_dir = Path(output_dir) if output_dir is not None else Path(cfg.output_dir)
-    return cross_validate(JOBS[cfg.task.name](cfg), run_dir)
+    return cross_validate(JOBS[cfg.task.name](cfg), run_dir, workers=workers)
+
+
+def fold_workers(cfg: DictConfig, sweep_jobs: int = 1, cores: int | None = None) -> int:
+    """How many of a run's folds train at once, each in a forked process of one torch thread
+    (`mmnet.tasks.folds.cross_validate`).
+
+    ``parallel_folds`` when given. Otherwise, for a run on the CPU in one process with ``threads`` null or
+    1: this job's share of the cores (``cores / sweep_jobs``), at most `MAX_FOLD_WORKERS`; else 1 (an
+    accelerator or a distributed run, whose folds each use the whole device or every process, or
+    ``threads`` above 1, which asks for one fold at a time on that many threads). On the project's 2-core
+    CPU two one-thread folds at once train 1.5x as fast as one fold on two threads.
+
+    Raises:
+        ValueError: for ``parallel_folds`` below 1, or above 1 with ``threads`` above 1 (a forked fold
+            can use one thread only, `mmnet.tasks.parallel.run_forked`).
+    """
+    chosen, threads = cfg.get("parallel_folds"), cfg.get("threads")
+    if chosen is not None:
+        if int(chosen) < 1:
+            raise ValueError(f"parallel_folds={chosen}: expected a positive number of folds at once, or null")
+        if int(chosen) > 1 and threads is not None and int(threads) > 1:
+            raise ValueError(
+                f"parallel_folds={chosen} with threads={threads}: folds trained at once run one torch thread "
+                "each; set threads=1 (or null), or parallel_folds=1 to train one fold at a time on more"
+            )
+        return int(chosen)
+    t = cfg.trainer
+    on_cpu = t.accelerator == "cpu" or (t.accelerator == "auto" and not torch.cuda.is_available())
+    one_process = str(t.devices) in ("1", "auto") and t.strategy in ("auto", None)
+    if not on_cpu or not one_process or (threads is not None and int(threads) > 1):
+        return 1
+    cores = cores or len(os.sched_getaffinity(0))
+    return max(1, min(MAX_FOLD_WORKERS, cores // sweep_jobs))
 
 
 def objective(results: dict) -> float | None:

@@ -1,4 +1,5 @@
-"""Torch's thread count follows ``threads``, or an equal share of the cores among parallel sweep jobs."""
+"""Torch's thread count follows ``threads``, or an equal share of the cores among parallel sweep jobs; the
+folds trained at once follow ``parallel_folds``, or the cores on a CPU."""
 
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ import pytest
 import torch
 
 import mmnet.run
-from mmnet.run import configure_threads, parallel_jobs, train
+from mmnet.run import MAX_FOLD_WORKERS, configure_threads, fold_workers, parallel_jobs, train
 from tests.configs import compose_train
 
 
@@ -33,10 +34,27 @@ def test_threads_are_set_explicitly_or_shared_among_parallel_jobs(restore_thread
 def test_train_honours_the_thread_setting_before_any_fold(restore_threads, monkeypatch):
     seen = []
 
-    def record(job, run_dir):
+    def record(job, run_dir, workers):
         seen.append(torch.get_num_threads())
 
     monkeypatch.setattr(mmnet.run, "cross_validate", record)
     torch.set_num_threads(2)
     train(compose_train(["threads=1"]), "unused")
     assert seen == [1]
+
+
+def test_folds_train_at_once_on_a_cpu_one_per_core_and_one_at_a_time_elsewhere():
+    cpu = compose_train(["trainer.accelerator=cpu"])
+    assert fold_workers(cpu, cores=2) == 2
+    assert fold_workers(cpu, cores=16) == MAX_FOLD_WORKERS
+    assert fold_workers(cpu, sweep_jobs=2, cores=2) == 1  # a parallel sweep's jobs already fill the cores
+    assert fold_workers(cpu, cores=1) == 1
+    assert fold_workers(compose_train(["trainer.accelerator=cpu", "threads=2"]), cores=8) == 1
+    assert fold_workers(compose_train(["trainer.accelerator=cpu", "threads=1"]), cores=8) == 5
+    assert fold_workers(compose_train(["trainer=gpu"]), cores=8) == 1
+    assert fold_workers(compose_train(["trainer=ddp", "trainer.accelerator=cpu"]), cores=8) == 1
+    assert fold_workers(compose_train(["parallel_folds=3"]), cores=2) == 3  # an explicit setting wins
+    with pytest.raises(ValueError, match="parallel_folds=0"):
+        fold_workers(compose_train(["parallel_folds=0"]))
+    with pytest.raises(ValueError, match="parallel_folds=2 with threads=2"):
+        fold_workers(compose_train(["parallel_folds=2", "threads=2"]))

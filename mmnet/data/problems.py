@@ -49,16 +49,22 @@ class InvalidFile(ValueError):
         self.path, self.expected = path, expected
         super().__init__(f"{path}: expected {expected}")
 
+    def __reduce__(self):  # pickled with its own arguments (a fold's error crosses processes whole)
+        return type(self), (self.path, self.expected)
+
 
 class DatasetError(ValueError):
     """Invalid input data; the message names every offending path and what was expected."""
 
     def __init__(self, problems: Iterable[Problem], hint: str = "") -> None:
-        self.problems = list(problems)
+        self.problems, self.hint = list(problems), hint
         lines = [f"{len(self.problems)} invalid input(s):"] + [f"  {p}" for p in self.problems]
         if hint:
             lines.append(hint)
         super().__init__("\n".join(lines))
+
+    def __reduce__(self):  # pickled with its own arguments (a fold's error crosses processes whole)
+        return type(self), (self.problems, self.hint)
 
 
 SKIP_HINT = "Fix or remove these files, or pass data.on_bad=skip to leave these recordings out."

@@ -6,7 +6,9 @@ does the rest the same way for all: a fold whose ``fold<k>/metrics.json`` exists
 same command runs again on the same output folder, a fold interrupted mid-training resumes exactly from
 its ``last.ckpt`` (`mmnet.tasks.trainer`), every file is written atomically, each finished fold's
 metrics go to its TensorBoard (`log_fold`), and ``results.json`` holds per-fold values with mean ± std
-over folds (`summarize`).
+over folds (`summarize`). With ``workers`` above 1 the folds left to run train at once, each in a forked
+process of its own with one torch thread (`mmnet.tasks.parallel.run_forked`); a fold computes the same
+there as here with one thread.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from __future__ import annotations
 import json
 import logging
 from collections.abc import Sequence
+from functools import partial
 from pathlib import Path
 from typing import Protocol
 
@@ -22,6 +25,7 @@ from omegaconf import DictConfig, OmegaConf
 from rich.console import Console
 
 from mmnet.files import write_json
+from mmnet.tasks.parallel import run_forked
 
 log = logging.getLogger(__name__)
 
@@ -48,30 +52,54 @@ class FamilyJob(Protocol):
         """One line for the console."""
 
 
-def cross_validate(job: FamilyJob, run_dir: Path) -> dict:
+def cross_validate(job: FamilyJob, run_dir: Path, workers: int = 1) -> dict:
     """Run every fold of ``job`` that has not finished before, then write ``results.json``.
+
+    Args:
+        workers: folds trained at once, each in a forked process with one torch thread (at most the
+            folds left); 1 runs them here, one after another, with this process's threads (what a
+            distributed run must do: every rank takes part in every fold).
 
     Returns:
         the results, or ``{}`` when there is nothing to train or on the non-zero ranks of a distributed run.
     """
     run_dir.mkdir(parents=True, exist_ok=True)
-    per_fold: list[dict | None] = []
-    for index in job.prepare(run_dir):
-        fold_dir = run_dir / f"fold{index}"
-        metrics = finished_metrics(fold_dir, f"fold {index}")
-        if metrics is None:
-            fold_dir.mkdir(parents=True, exist_ok=True)
-            metrics = job.run_fold(index, fold_dir)
-            if metrics is not None:
-                write_json(fold_dir / "metrics.json", metrics)
-                log_fold(fold_dir, job.cfg, metrics)
-        per_fold.append(metrics)  # every rank of a distributed run takes part in every fold
+    indices = job.prepare(run_dir)
+    done = {index: finished_metrics(run_dir / f"fold{index}", f"fold {index}") for index in indices}
+    left = [index for index in indices if done[index] is None]
+    workers = min(workers, len(left))
+    if workers > 1:
+        log.info("training %d folds at once, one torch thread each", workers)
+        work = partial(_run_fold_quietly, job, run_dir)
+        done |= run_forked(work, left, workers, "folds", job.cfg.progress)
+    else:
+        done |= {index: run_fold(job, run_dir, index) for index in left}
+    per_fold = [done[index] for index in indices]
     if not per_fold or any(metrics is None for metrics in per_fold):
         return {}
     results = {"task": job.name, **job.results(per_fold)}
     write_json(run_dir / "results.json", results)
     Console().print(f"[bold]{job.describe(results)} over {len(per_fold)} fold(s) -> {run_dir}")
     return results
+
+
+def run_fold(job: FamilyJob, run_dir: Path, index: int) -> dict | None:
+    """Train, select and test fold ``index`` into ``run_dir/fold<index>``; write its ``metrics.json`` and
+    TensorBoard scalars. Returns its metrics (None off rank 0)."""
+    fold_dir = run_dir / f"fold{index}"
+    fold_dir.mkdir(parents=True, exist_ok=True)
+    metrics = job.run_fold(index, fold_dir)
+    if metrics is not None:
+        write_json(fold_dir / "metrics.json", metrics)
+        log_fold(fold_dir, job.cfg, metrics)
+    return metrics
+
+
+def _run_fold_quietly(job: FamilyJob, run_dir: Path, index: int) -> dict | None:
+    """`run_fold` in a forked process, without its own progress bars (the parent shows one over the
+    folds; bars drawn by several processes at once would overwrite each other)."""
+    job.cfg.progress = False  # the child's copy of the config
+    return run_fold(job, run_dir, index)
 
 
 def log_fold(fold_dir: Path, cfg: DictConfig, metrics: dict) -> None:

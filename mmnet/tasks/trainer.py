@@ -104,7 +104,11 @@ def make_trainer(cfg: DictConfig, fold_dir: Path, monitor: str | None, mode: str
     callbacks = [
         RandomStates(),
         LearningRateMonitor(logging_interval="epoch"),
-        ModelCheckpoint(dirpath=checkpoints, filename="best", monitor=monitor, mode=mode),
+        # no version counter: a run killed after its first best.ckpt and before its first last.ckpt
+        # restarts from scratch, and its best must replace that file, not go to best-v1.ckpt beside it
+        ModelCheckpoint(
+            dirpath=checkpoints, filename="best", monitor=monitor, mode=mode, enable_version_counter=False
+        ),
         ModelCheckpoint(dirpath=checkpoints, filename="last", enable_version_counter=False),
     ]
     if cfg.callbacks.early_stopping.enabled:

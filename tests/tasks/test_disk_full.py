@@ -22,6 +22,7 @@ def overrides(tiny_root, tmp_path):
         "behavior=hold",
         "cv.folds=[0,1]",
         "trainer.max_epochs=3",
+        "parallel_folds=1",  # the folds one after another, in this process, so that the nth write is fold 1's
     ]
 
 

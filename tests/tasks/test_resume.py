@@ -1,7 +1,9 @@
 """A killed run, rerun with the same command, writes exactly what an uninterrupted run writes.
 
 Each run is a separate process (as a user's would be), killed with SIGKILL at one point: in the middle of a
-training epoch, between two epochs, while testing the selected checkpoint, between two folds. The rerun
+training epoch, between two epochs, between the first epoch's ``best.ckpt`` and its ``last.ckpt`` (a
+fresh restart beside a stale best), while testing the selected checkpoint, between two folds. Its folds
+train at once in forked processes (the default on a CPU of two cores or more), which die with it. The rerun
 must then give ``results.json``, every ``metrics.json`` and every ``predictions.pt`` identical to an
 uninterrupted run's: same batches, same dropout draws, same checkpoint selection.
 """
@@ -30,8 +32,10 @@ from mmnet.run import train
 from tests.configs import compose_train
 
 point, run_dir, overrides = sys.argv[1], sys.argv[2], sys.argv[3:]
+RUN_PID = os.getpid()
 
-def kill():
+def kill():  # the whole run, as a user's kill would: folds training at once in forked processes die with it
+    os.kill(RUN_PID, signal.SIGKILL)
     os.kill(os.getpid(), signal.SIGKILL)
 
 class Kill(lightning.Callback):
@@ -61,10 +65,17 @@ def killing_run_fold(self, index, fold_dir):
     return run_fold(self, index, fold_dir)
 job._predict, job.CategorizeJob.run_fold = killing_predict, killing_run_fold
 
+save_checkpoint = trainer_module.AtomicCheckpointIO.save_checkpoint
+def killing_save(self, checkpoint, path, storage_options=None):
+    if point == "between-checkpoints" and str(path).endswith("last.ckpt") and checkpoint["epoch"] == 0:
+        kill()  # best.ckpt of the first epoch is written, last.ckpt is not
+    return save_checkpoint(self, checkpoint, path, storage_options)
+trainer_module.AtomicCheckpointIO.save_checkpoint = killing_save
+
 train(compose_train(overrides), run_dir)
 """
 
-POINTS = ("mid-epoch", "between-epochs", "testing", "between-folds")
+POINTS = ("mid-epoch", "between-epochs", "between-checkpoints", "testing", "between-folds")
 
 
 def _run(point: str, run_dir: Path, overrides: list[str]) -> int:
