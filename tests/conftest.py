@@ -7,3 +7,18 @@ pytest_plugins = [
     "tests.data.bottles.fixtures",
     "tests.data.scenes.fixtures",
 ]
+
+
+def pytest_configure(config):
+    """Under pytest-xdist (``make test``), each worker gets an equal share of the cores as torch threads,
+    and so do the processes its tests start (through ``OMP_NUM_THREADS``): workers whose threads
+    outnumber the cores would stall each other."""
+    import os
+
+    workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "0"))
+    if workers > 1:
+        import torch
+
+        threads = max(1, len(os.sched_getaffinity(0)) // workers)
+        os.environ["OMP_NUM_THREADS"] = str(threads)
+        torch.set_num_threads(threads)

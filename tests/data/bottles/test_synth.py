@@ -16,6 +16,7 @@ from mmnet.data.bottles.probe import main as probe_main
 from mmnet.data.bottles.synth.generate import SETTINGS_FILE, BottleSettings, generate, write_clip
 from mmnet.data.medicines import CONTENTS, EMPTY, FILLS_OF
 from mmnet.data.synth.__main__ import main as synth_main
+from tests.shared import generated_once
 
 TINY = BottleSettings(seed=0, trials=1)
 """All 34 bottles x 4 actions, one trial each: 136 clips, about 5 s to generate."""
@@ -23,9 +24,9 @@ TINY = BottleSettings(seed=0, trials=1)
 
 def tiny_bottles_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The tiny root, generated once per session and shared by the test modules."""
-    root = tmp_path_factory.getbasetemp() / "bottles_tiny"
-    generate(root, TINY, workers=2, progress=False)  # a no-op when another module generated it already
-    return root
+    return generated_once(
+        tmp_path_factory, "bottles_tiny", lambda root: generate(root, TINY, workers=2, progress=False)
+    )
 
 
 @pytest.fixture(scope="session")

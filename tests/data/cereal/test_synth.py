@@ -28,15 +28,16 @@ from mmnet.data.cereal.layout import (
 )
 from mmnet.data.cereal.synth.generate import MANIFEST, CerealSettings, generate, write_recording
 from mmnet.data.synth.__main__ import main as synth_main
+from tests.shared import generated_once
 
 TINY = CerealSettings(seed=0, subjects=2, recordings_per_subject=1)
 
 
 def tiny_cereal_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The tiny root (2 subjects x 1 recording), generated once per session and shared by the test modules."""
-    root = tmp_path_factory.getbasetemp() / "cereal_tiny"
-    generate(root, TINY, workers=1, progress=False)  # a no-op when another module generated it already
-    return root
+    return generated_once(
+        tmp_path_factory, "cereal_tiny", lambda root: generate(root, TINY, workers=1, progress=False)
+    )
 
 
 @pytest.fixture(scope="session")

@@ -9,6 +9,7 @@ import pytest
 
 from mmnet.data.cy101.behaviors import behavior
 from mmnet.data.cy101.synth.generate import ExploreSettings, generate
+from tests.shared import generated_once
 
 TINY = ExploreSettings(seed=0, objects_per_category=5, trials=1, categories=("ball", "can", "cup"))
 TINY_BEHAVIORS = ("hold", "tap", "look")
@@ -17,9 +18,11 @@ TINY_BEHAVIORS = ("hold", "tap", "look")
 @pytest.fixture(scope="session")
 def tiny_root(tmp_path_factory) -> Path:
     """A generated CY101 root (3 categories x 5 objects x 1 execution; hold, tap, look). Do not modify."""
-    root = tmp_path_factory.mktemp("cy101") / "root"
-    generate(root, TINY, [behavior(b) for b in TINY_BEHAVIORS], workers=1, progress=False)
-    return root
+    return generated_once(
+        tmp_path_factory,
+        "cy101/root",
+        lambda root: generate(root, TINY, [behavior(b) for b in TINY_BEHAVIORS], workers=1, progress=False),
+    )
 
 
 @pytest.fixture
