@@ -48,6 +48,7 @@ def test_no_validation_trains_on_every_non_test_object_and_keeps_the_last_epoch(
 def test_no_validation_refuses_early_stopping(tiny_root, tmp_path):
     overrides = [
         "model=haptic",
+        "behavior=hold",  # a behavior the tiny root holds: the default (shake) would be generated into it
         "cv.folds=[0]",
         "cv.validation=none",
         "callbacks.early_stopping.enabled=true",
