@@ -1,13 +1,17 @@
 """Peak resident memory of the main job, and how it grows when the dataset doubles.
 
 Runs ``python train.py`` (the main job's config: ``model=fusion behavior=shake``) once per dataset size,
-each in its own child process, and reads that child's peak resident set size (``ru_maxrss`` of the
-children of a fresh wrapper process, so one run's peak never hides another's). The default is one fold of
-one epoch, which passes every stage whose memory scales with the data (generation, the feature cache,
-normalisation, a training epoch, validation, the test predictions over time); ``--full`` runs the whole
-five-fold job. Sizes are CY101's 5 objects per category and ``data.generate.objects_per_category=10``,
-each generated once into its own folder under ``--data``; the object folds hold out one object of each
-category, so the doubled set has ``cv.k=10`` folds (of which one is run without ``--full``).
+each in its own child process. Its folds train at once in forked processes (``parallel_folds``), so the
+run's memory is that of its whole process tree: every 0.2 s the wrapper sums the proportional set size
+(PSS, ``/proc/<pid>/smaps_rollup``: a page shared by n processes counts 1/n in each, so the sum is what
+the run holds) over the run and its descendants, and reports the peak of that sum; beside it, the largest
+single process's peak resident set size (``ru_maxrss`` of the wrapper's children), the figure measured
+before folds ran at once. The default is folds 0 and 1 of one epoch, at once, which passes every stage
+whose memory scales with the data (generation, the feature cache, normalisation, a training epoch,
+validation, the test predictions over time); ``--full`` runs the whole five-fold job. Sizes are CY101's
+5 objects per category and ``data.generate.objects_per_category=10``, each generated once into its own
+folder under ``--data``; the object folds hold out one object of each category, so the doubled set has
+``cv.k=10`` folds (of which two are run without ``--full``).
 
     python bench/memory.py [--data data/memory] [--full] [OVERRIDE ...]
 """
@@ -25,12 +29,36 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 WRAPPER = """
-import resource, subprocess, sys, json, time
+import json, os, resource, subprocess, sys, time
+
+def tree(pid):
+    try:
+        with open(f"/proc/{pid}/task/{pid}/children") as f:
+            children = [int(c) for c in f.read().split()]
+    except OSError:
+        return []
+    return [pid] + [p for c in children for p in tree(c)]
+
+def pss_kib(pid):
+    try:
+        with open(f"/proc/{pid}/smaps_rollup") as f:
+            return next(int(line.split()[1]) for line in f if line.startswith("Pss:"))
+    except (OSError, StopIteration):
+        return 0
+
 start = time.perf_counter()
-done = subprocess.run(sys.argv[1:], capture_output=True, text=True)
-peak_kib = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-print(json.dumps({"rc": done.returncode, "peak_kib": peak_kib, "seconds": time.perf_counter() - start,
-                  "tail": (done.stdout + done.stderr)[-2000:]}))
+child = subprocess.Popen(sys.argv[1:], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+peak_pss = 0
+os.set_blocking(child.stdout.fileno(), False)
+tail = ""
+while child.poll() is None:
+    peak_pss = max(peak_pss, sum(pss_kib(p) for p in tree(child.pid)))
+    tail = (tail + (child.stdout.read() or ""))[-2000:]
+    time.sleep(0.2)
+tail = (tail + (child.stdout.read() or ""))[-2000:]
+print(json.dumps({"rc": child.returncode, "peak_pss_kib": peak_pss,
+                  "peak_rss_kib": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss,
+                  "seconds": time.perf_counter() - start, "tail": tail}))
 """
 
 
@@ -43,7 +71,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 
 def peak_of(objects: int, args: argparse.Namespace, out: Path) -> dict:
-    """The peak RSS (KiB), wall seconds and exit status of one ``train.py`` run."""
+    """The peak PSS of the run's processes together and the largest process's peak RSS (KiB), wall seconds
+    and exit status of one ``train.py`` run."""
     command = [
         sys.executable,
         str(ROOT / "train.py"),
@@ -53,7 +82,7 @@ def peak_of(objects: int, args: argparse.Namespace, out: Path) -> dict:
         f"cache_dir={args.data / 'cache'}",
         "progress=false",
         f"hydra.run.dir={out / f'objects{objects}'}",
-        *([] if args.full else ["cv.folds=[0]", "trainer.max_epochs=1"]),
+        *([] if args.full else ["cv.folds=[0,1]", "trainer.max_epochs=1"]),
         *args.overrides,
     ]
     done = subprocess.run([sys.executable, "-c", WRAPPER, *command], capture_output=True, text=True)
@@ -70,12 +99,14 @@ def main(argv: list[str] | None = None) -> None:
         for objects in (5, 10):
             start = time.perf_counter()
             result = peak_of(objects, args, Path(tmp))
-            rows.append((objects, result["peak_kib"] / 2**20, time.perf_counter() - start))
-    what = "five folds" if args.full else "fold 0, one epoch"
-    print(f"\ntrain.py (fusion, shake, {what}), peak resident memory of the training process")
-    print(f"{'objects per category':>20} {'recordings':>11} {'peak GiB':>9} {'seconds':>8}")
-    for objects, peak, seconds in rows:
-        print(f"{objects:>20} {objects * 20 * 5:>11} {peak:>9.2f} {seconds:>8.0f}")
+            pss, rss = result["peak_pss_kib"] / 2**20, result["peak_rss_kib"] / 2**20
+            rows.append((objects, pss, rss, time.perf_counter() - start))
+    what = "five folds" if args.full else "folds 0 and 1, one epoch"
+    print(f"\ntrain.py (fusion, shake, {what}), peak memory of the run's processes together (PSS)")
+    header = ("objects per category", "recordings", "peak GiB", "largest process", "seconds")
+    print("{:>20} {:>11} {:>9} {:>16} {:>8}".format(*header))
+    for objects, pss, rss, seconds in rows:
+        print(f"{objects:>20} {objects * 20 * 5:>11} {pss:>9.2f} {rss:>16.2f} {seconds:>8.0f}")
     ratio = rows[1][1] / rows[0][1]
     print(f"peak, doubled data / default: {ratio:.2f}x (targets: within 1.10x, and at most 4 GiB)")
 
