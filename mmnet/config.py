@@ -513,11 +513,31 @@ class EvaluateConfig:
     eval: EvaluateExampleConfig = field(default_factory=EvaluateExampleConfig)
 
 
+# --- predict: classify recordings with a checkpoint (predict.py) -------------------------------------
+
+
+@dataclass
+class PredictConfig:
+    """``conf/predict.yaml``: ``checkpoint`` a fold's checkpoint file or a run folder (its best fold by
+    validation accuracy, or with ``ensemble`` the mean of its folds), or a list of them, one per behavior,
+    whose probabilities multiply; ``recording`` a CY101 execution folder of that behavior, or with several
+    checkpoints the folder holding their behavior folders (``.../exec_<k>``)."""
+
+    checkpoint: Any = MISSING
+    recording: str = MISSING
+    top_k: int = 5
+    ensemble: bool = False
+    allow_missing: bool = False
+    json: bool = False
+    device: str = "cpu"
+
+
 # --- registration ------------------------------------------------------------------------------------
 
 SCHEMAS: dict[str, type] = {
     "train_schema": TrainConfig,
     "evaluate_schema": EvaluateConfig,
+    "predict_schema": PredictConfig,
     "exploration_schema": ExplorationDataConfig,
     "classifier_schema": ClassifierModelConfig,
     "svm_schema": SVMModelConfig,

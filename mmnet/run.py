@@ -122,12 +122,13 @@ def objective(results: dict) -> float | None:
 
 
 @contextmanager
-def reported_errors() -> Iterator[None]:
+def reported_errors(*also: type[Exception]) -> Iterator[None]:
     """Bad input ends an entry point with its message alone (every path and what was expected, and the
-    hint) and exit status 1, not a traceback; ``HYDRA_FULL_ERROR=1`` keeps the traceback."""
+    hint) and exit status 1, not a traceback; ``HYDRA_FULL_ERROR=1`` keeps the traceback. ``also``: more
+    exception types that an entry point raises only for bad input (``predict.py``: ValueError)."""
     try:
         yield
-    except (DatasetError, FileNotFoundError) as error:
+    except (DatasetError, FileNotFoundError, *also) as error:
         if os.environ.get("HYDRA_FULL_ERROR") == "1":
             raise
         print(f"Error: {error}", file=sys.stderr)

@@ -51,6 +51,10 @@ class Spec:
             (``vision``: per RGB channel in [0, 1]); inference on raw recordings needs them too.
         vocabulary: the words a text stream's token ids index (id 0 pads, id 1 is unknown); empty for
             data without text.
+        preprocessing: how the datamodule's inputs were made from raw recordings, so that inference can
+            make them the same way from a new one (`mmnet.predict`): the raw ``dataset`` layout, the
+            ``behavior``, ``n_frames``, the ``features`` settings and their code's ``feature_version``;
+            empty where a datamodule does not say.
     """
 
     problem: Problem
@@ -60,6 +64,7 @@ class Spec:
     frame_rate_hz: float | None = None
     normalizer: dict[str, dict[str, list]] = field(default_factory=dict)
     vocabulary: tuple[str, ...] = ()
+    preprocessing: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not self.classes:
@@ -90,6 +95,7 @@ class Spec:
             "frame_rate_hz": self.frame_rate_hz,
             "normalizer": self.normalizer,
             "vocabulary": list(self.vocabulary),
+            "preprocessing": self.preprocessing,
         }
 
     @classmethod
@@ -116,6 +122,7 @@ class Spec:
             frame_rate_hz=d.get("frame_rate_hz"),
             normalizer=dict(d.get("normalizer") or {}),
             vocabulary=tuple(d.get("vocabulary") or ()),
+            preprocessing=dict(d.get("preprocessing") or {}),
         )
 
 

@@ -234,4 +234,20 @@ class ExplorationDataModule(FoldDataModule):
                 for name in self.modalities
             },
             normalizer={name: s.as_dict() for name, s in self.normalizers.items()},
+            preprocessing=preprocessing_of(self.features),
         )
+
+
+def preprocessing_of(features: FeatureSet) -> dict:
+    """What `mmnet.spec.Spec.preprocessing` records of a cached feature set: the raw layout, behavior,
+    frame count, feature settings and version (``{}`` for a feature set made in memory, without them)."""
+    meta = features.meta
+    if not {"behavior", "n_frames", "settings", "feature_version"} <= meta.keys():
+        return {}
+    return {
+        "dataset": "cy101",
+        "behavior": meta["behavior"],
+        "n_frames": int(meta["n_frames"]),
+        "feature_version": int(meta["feature_version"]),
+        "features": dict(meta["settings"]),
+    }

@@ -78,11 +78,32 @@ def resample_last_axis(x: np.ndarray, n: int) -> np.ndarray:
 
 
 def video(frames: tuple, n_frames: int, settings: ExplorationFeatures) -> np.ndarray:
-    """``[n_frames, 3, H, W]`` uint8 RGB: equally spaced frames, resized with area averaging."""
+    """``[n_frames, 3, H, W]`` uint8 RGB: equally spaced frames (JPEG paths), resized with area averaging."""
     size = (settings.video_width, settings.video_height)
     chosen = [frames[i] for i in equally_spaced(len(frames), n_frames)]
     images = [cv2.resize(read_frame(p, size), size, interpolation=cv2.INTER_AREA) for p in chosen]
     return np.ascontiguousarray(np.stack(images).transpose(0, 3, 1, 2))
+
+
+def video_from_images(images: np.ndarray, n_frames: int, settings: ExplorationFeatures) -> np.ndarray:
+    """`video` of decoded frames: ``images`` uint8 RGB ``[N, H, W, 3]`` (N >= 1) -> ``[n_frames, 3, H', W']``.
+
+    A JPEG at least twice the target size is decoded at half resolution on the way to `video`
+    (`~mmnet.data.cy101.layout.read_frame`), so the two agree to the rounding of one pixel level, not to
+    the bit.
+
+    Raises:
+        ValueError: for frames that are not uint8 ``[N, H, W, 3]``.
+    """
+    images = np.asarray(images)
+    if images.dtype != np.uint8 or images.ndim != 4 or images.shape[-1] != 3 or len(images) == 0:
+        raise ValueError(
+            f"frames must be uint8 RGB [N, H, W, 3] with N >= 1, got {images.dtype} {images.shape}"
+        )
+    size = (settings.video_width, settings.video_height)
+    chosen = [images[i] for i in equally_spaced(len(images), n_frames)]
+    resized = [cv2.resize(image, size, interpolation=cv2.INTER_AREA) for image in chosen]
+    return np.ascontiguousarray(np.stack(resized).transpose(0, 3, 1, 2))
 
 
 def log_mel_delta(

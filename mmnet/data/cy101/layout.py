@@ -165,38 +165,76 @@ def find_recordings(root: Path, behaviors: list[Behavior]) -> tuple[list[Recordi
 
     recordings = []
     for (name, trial, execution, folder), dirs in sorted(sides.items()):
-        behavior = wanted[folder]
-        rec_id = f"{name}/trial_{trial}/exec_{execution}/{folder}"
-        rc_dir, vision_dir = dirs.get("rc"), dirs.get("vision")
-        frames = tuple(sorted(vision_dir.glob("*.jpg"))) if vision_dir else ()
-        audio = torques = positions = None
-        if rc_dir is not None:
-            wavs = sorted((rc_dir / "hearing").glob("*.wav"))
-            audio = wavs[0] if wavs else None
-            torques = rc_dir / "proprioception" / "ttrq0.txt"
-            positions = rc_dir / "proprioception" / "cpos0.txt"
-        recordings.append(
-            Recording(
-                name,
-                category_of(name),
-                behavior.name,
-                folder,
-                trial,
-                execution,
-                frames,
-                audio,
-                torques,
-                positions,
-            )
-        )
-        if not frames:
-            where = vision_dir if vision_dir is not None else root / "vision_data_part*" / rec_id
-            problems.append(Problem(rec_id, where, "a folder of *.jpg frames", "missing"))
-        if rc_dir is None and set(behavior.modalities) & {"audio", "haptic"}:
-            problems.append(
-                Problem(rec_id, rc_data / rec_id, "a folder with hearing/ and proprioception/", "missing")
-            )
+        recording, missing = _recording(root, name, trial, execution, wanted[folder], dirs)
+        recordings.append(recording)
+        problems.extend(missing)
     return recordings, problems
+
+
+def _recording(
+    root: Path, name: str, trial: int, execution: int, behavior: Behavior, dirs: dict[str, Path]
+) -> tuple[Recording, list[Problem]]:
+    """One recording from its ``rc`` and ``vision`` behavior folders (either may be absent), and the
+    problems of a missing side."""
+    rec_id = f"{name}/trial_{trial}/exec_{execution}/{behavior.folder}"
+    rc_dir, vision_dir = dirs.get("rc"), dirs.get("vision")
+    frames = tuple(sorted(vision_dir.glob("*.jpg"))) if vision_dir else ()
+    audio = torques = positions = None
+    if rc_dir is not None:
+        wavs = sorted((rc_dir / "hearing").glob("*.wav"))
+        audio = wavs[0] if wavs else None
+        torques = rc_dir / "proprioception" / "ttrq0.txt"
+        positions = rc_dir / "proprioception" / "cpos0.txt"
+    recording = Recording(
+        name, category_of(name) or "", behavior.name, behavior.folder, trial, execution, frames, audio,
+        torques, positions,
+    )  # fmt: skip
+    problems = []
+    if not frames and "vision" in behavior.modalities:
+        where = vision_dir if vision_dir is not None else root / "vision_data_part*" / rec_id
+        problems.append(Problem(rec_id, where, "a folder of *.jpg frames", "missing"))
+    if rc_dir is None and set(behavior.modalities) & {"audio", "haptic"}:
+        rc_where = root / "rc_data" / rec_id
+        problems.append(Problem(rec_id, rc_where, "a folder with hearing/ and proprioception/", "missing"))
+    return recording, problems
+
+
+def recording_at(folder: Path | str, behavior: Behavior) -> tuple[Recording, list[Problem]]:
+    """The recording of one execution folder of ``behavior``, on either side of a CY101 root:
+    ``<root>/rc_data/<object>/trial_<t>/exec_<k>/<behavior>`` (its frames are then found under
+    ``<root>/vision_data_part*/`` at the same place, as `find_recordings` pairs them) or the
+    ``vision_data_part*`` folder itself; validated as `validate` does (rates and durations filled in).
+
+    Returns:
+        The recording, and its problems (a missing side, unreadable streams).
+
+    Raises:
+        FileNotFoundError: for a folder that is not ``.../<object>/trial_<t>/exec_<k>/<behavior folder>``
+            under ``rc_data`` or ``vision_data_part*``.
+    """
+    folder = Path(folder)
+    parts = folder.resolve().parts
+    trial, execution = (
+        (_number(parts[-3], "trial_"), _number(parts[-2], "exec_")) if len(parts) > 5 else (None,) * 2
+    )
+    side = parts[-5] if len(parts) > 5 else ""
+    if trial is None or execution is None or not (side == "rc_data" or side.startswith("vision_data_part")):
+        raise FileNotFoundError(
+            f"{folder}: expected a CY101 execution folder, <root>/rc_data/<object>/trial_<t>/exec_<k>/"
+            f"{behavior.folder} (or the same under <root>/vision_data_part*)"
+        )
+    if not folder.is_dir():
+        raise FileNotFoundError(f"{folder}: no such folder (a CY101 execution folder of {behavior.name})")
+    root, name, place = folder.resolve().parents[4], parts[-4], Path(*parts[-4:-1], behavior.folder)
+    dirs = {}
+    if (root / "rc_data" / place).is_dir():
+        dirs["rc"] = root / "rc_data" / place
+    vision = [p / place for p in sorted(root.glob("vision_data_part*")) if (p / place).is_dir()]
+    if vision:
+        dirs["vision"] = vision[0]
+    recording, problems = _recording(root, name, trial, execution, behavior, dirs)
+    filled, invalid = validate(recording, behavior)
+    return filled, problems + invalid
 
 
 def _jpeg_complete(path: Path) -> bool:
