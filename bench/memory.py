@@ -29,7 +29,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 WRAPPER = """
-import json, os, resource, subprocess, sys, time
+import json, resource, subprocess, sys, tempfile, time
 
 def tree(pid):
     try:
@@ -47,15 +47,14 @@ def pss_kib(pid):
         return 0
 
 start = time.perf_counter()
-child = subprocess.Popen(sys.argv[1:], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-peak_pss = 0
-os.set_blocking(child.stdout.fileno(), False)
-tail = ""
-while child.poll() is None:
-    peak_pss = max(peak_pss, sum(pss_kib(p) for p in tree(child.pid)))
-    tail = (tail + (child.stdout.read() or ""))[-2000:]
-    time.sleep(0.2)
-tail = (tail + (child.stdout.read() or ""))[-2000:]
+with tempfile.TemporaryFile("w+") as log:
+    child = subprocess.Popen(sys.argv[1:], stdout=log, stderr=subprocess.STDOUT, text=True)
+    peak_pss = 0
+    while child.poll() is None:
+        peak_pss = max(peak_pss, sum(pss_kib(p) for p in tree(child.pid)))
+        time.sleep(0.2)
+    log.seek(0)
+    tail = log.read()[-2000:]
 print(json.dumps({"rc": child.returncode, "peak_pss_kib": peak_pss,
                   "peak_rss_kib": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss,
                   "seconds": time.perf_counter() - start, "tail": tail}))
@@ -86,6 +85,8 @@ def peak_of(objects: int, args: argparse.Namespace, out: Path) -> dict:
         *args.overrides,
     ]
     done = subprocess.run([sys.executable, "-c", WRAPPER, *command], capture_output=True, text=True)
+    if done.returncode != 0 or not done.stdout.strip():
+        raise SystemExit(f"the memory wrapper failed:\n{done.stderr[-2000:]}")
     result = json.loads(done.stdout.strip().splitlines()[-1])
     if result["rc"] != 0:
         raise SystemExit(f"train.py failed for {objects} objects per category:\n{result['tail']}")
