@@ -5,7 +5,9 @@ mapped into it, so its resident memory grows with the dataset even though it hol
 for the default shake set and 4.2 GiB for twice the objects, in one fold of the main job. `copy_rows`
 copies the rows it is asked for and then tells the kernel the process no longer needs those pages
 (``madvise(MADV_DONTNEED)``): they stay in the page cache, so reading them again costs no disk access,
-but they no longer count against the process.
+but they no longer count against the process. `write_row` does the same for the rows a cache build
+writes: their pages of a shared file mapping stay in the page cache, which writes them to the file, so
+nothing written is lost.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ import mmap
 
 import numpy as np
 
-__all__ = ["copy_rows"]
+__all__ = ["copy_rows", "write_row"]
 
 
 def _mapping(array: np.ndarray) -> tuple[mmap.mmap, int] | None:
@@ -38,13 +40,27 @@ def copy_rows(array: np.ndarray, rows) -> np.ndarray:
         A copy in memory, ``[...]`` or ``[len(rows), ...]``.
     """
     out = np.array(array[rows])
+    _release(array, rows)
+    return out
+
+
+def write_row(array: np.ndarray, row: int, value) -> None:
+    """``array[row] = value``, then, for a C-contiguous ``np.memmap``, the row's pages released from this
+    process (as `copy_rows` releases what it reads)."""
+    array[row] = value
+    _release(array, row)
+
+
+def _release(array: np.ndarray, rows) -> None:
+    """Release the pages spanning ``rows`` of a C-contiguous whole-file ``np.memmap`` from this process;
+    anything else is left as it is."""
     mapping = _mapping(array)
     if mapping is None or not array.flags.c_contiguous or not hasattr(mmap, "MADV_DONTNEED"):
-        return out
+        return
     mm, start = mapping
     indices = np.atleast_1d(np.asarray(rows))
     if indices.size == 0:
-        return out
+        return
     row_bytes = array.strides[0]
     first = start + int(indices.min()) * row_bytes
     last = start + (int(indices.max()) + 1) * row_bytes
@@ -53,4 +69,3 @@ def copy_rows(array: np.ndarray, rows) -> np.ndarray:
     end = min(len(mm), last + (-last) % page)
     if end > begin:
         mm.madvise(mmap.MADV_DONTNEED, begin, end - begin)
-    return out

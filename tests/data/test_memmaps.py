@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mmnet.data.memmaps import copy_rows
+from mmnet.data.memmaps import copy_rows, write_row
 
 
 def _resident_kib(path: Path) -> int:
@@ -38,3 +38,16 @@ def test_rows_are_copied_and_their_pages_released(tmp_path):
     assert all(np.array_equal(r, data[i]) for i, r in enumerate(rows))
     assert np.array_equal(chunk, data[[3, 9, 40]])
     assert np.array_equal(copy_rows(data, 5), data[5])  # arrays in memory are copied as they are
+
+
+@pytest.mark.skipif(not Path("/proc/self/smaps").exists(), reason="needs Linux's /proc/self/smaps")
+def test_written_rows_reach_the_file_and_leave_no_pages_resident(tmp_path):
+    path = tmp_path / "written.npy"
+    data = np.random.default_rng(1).integers(0, 255, size=(64, 256, 1024), dtype=np.uint8)  # 16 MiB
+    out = np.lib.format.open_memmap(path, mode="w+", shape=data.shape, dtype=data.dtype)
+    for i, row in enumerate(data):
+        write_row(out, i, row)
+    assert _resident_kib(path) < 1024  # assigning rows alone would leave all 16 MiB resident
+    out.flush()
+    del out
+    assert np.array_equal(np.load(path), data)

@@ -26,6 +26,7 @@ from mmnet.data.cy101.behaviors import Behavior
 from mmnet.data.cy101.features import FEATURE_VERSION, ExplorationFeatures, extract, warm_up
 from mmnet.data.cy101.featureset import FeatureSet
 from mmnet.data.cy101.layout import Index, Recording
+from mmnet.data.memmaps import copy_rows, write_row
 from mmnet.data.problems import InvalidFile, OnBad, Problem, triage
 from mmnet.files import digest, fingerprint
 
@@ -192,7 +193,9 @@ class FeatureCache:
                         problems.append(problem)
                     else:
                         for name, value in features.items():
-                            arrays[name][i] = value
+                            write_row(
+                                arrays[name], i, value
+                            )  # resident memory stays flat (mmnet.data.memmaps)
                     bar.advance(task)
             finally:
                 if pool is not None:
@@ -207,7 +210,7 @@ class FeatureCache:
                 tmp / f"{name}.compact.npy", mode="w+", shape=(len(keep), *array.shape[1:]), dtype=array.dtype
             )
             for j, i in enumerate(keep):
-                out[j] = array[i]
+                write_row(out, j, copy_rows(array, i))
             out.flush()
             del array
             os.replace(tmp / f"{name}.compact.npy", tmp / f"{name}.npy")
