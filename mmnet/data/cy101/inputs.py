@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mmnet.data.cy101.behaviors import VIDEO_RATE_HZ, behavior
+from mmnet.data.cy101.behaviors import behavior
 from mmnet.data.cy101.features import (
     FEATURE_VERSION,
     ExplorationFeatures,
@@ -48,12 +48,6 @@ class RawRecording:
     torque_times_s: np.ndarray | None = None
     torques: np.ndarray | None = None
 
-    def modalities(self) -> list[str]:
-        """The streams it holds, by model modality name."""
-        out = [VISION] if self.frames is not None else []
-        out += ["audio"] if self.audio is not None else []
-        return out + (["haptic"] if self.torques is not None else [])
-
 
 @dataclass(frozen=True)
 class Preprocessing:
@@ -80,11 +74,6 @@ class Preprocessing:
             )
         settings = ExplorationFeatures(**preprocessing["features"])
         return cls(preprocessing["behavior"], int(preprocessing["n_frames"]), settings)
-
-    @property
-    def duration_s(self) -> float:
-        """The interaction's duration the model's inputs span: its frames at 10 fps."""
-        return self.n_frames / VIDEO_RATE_HZ
 
 
 def read_folder(folder: Path | str, prep: Preprocessing, wanted: list[str]) -> tuple[dict, list[Problem]]:
