@@ -1,5 +1,6 @@
 """Time to classify one recording from a checkpoint: reading and preprocessing, the model, the whole call,
-one recording at a time against a batch of them (the peer), in one run.
+one recording at a time against a batch of them (the peer), and the model as eager PyTorch against its
+exports run by onnxruntime and TorchScript (`mmnet.export`), in one run.
 
     python bench/predict.py [--checkpoint RUN_DIR_OR_FILE] [--recordings 20] [--threads N]
 
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import statistics
+import tempfile
 import time
 from pathlib import Path
 
@@ -93,6 +95,37 @@ def main(argv: list[str] | None = None) -> None:
         print(f"{name:<44} {p50:>8.1f} {p95:>8.1f}")
     print(f"{'predict_batch of all, per recording (peer)':<44} {batch_s * 1e3:>8.1f}")
     print(f"one at a time / batched: {statistics.mean(whole) / batch_s:.2f}x")
+    exported_model_times(predictor, [predictor.raw_inputs(f) for f in folders[1:]], model)
+
+
+def exported_model_times(predictor: Predictor, raws: list[dict], eager: list[float]) -> None:
+    """The model on one recording: eager PyTorch (``eager``, measured above) against onnxruntime and the
+    TorchScript export, p50 over the same recordings."""
+    import onnxruntime
+
+    from mmnet.export import export
+
+    with tempfile.TemporaryDirectory() as tmp:
+        onnx_path = export(predictor.where[0], "onnx", Path(tmp) / "m.onnx")
+        script = torch.jit.load(str(export(predictor.where[0], "torchscript", Path(tmp) / "m.pt")))
+        session = onnxruntime.InferenceSession(str(onnx_path))
+        times = {"onnxruntime": [], "TorchScript": []}
+        for raw in [raws[0], *raws]:  # the first is the warm-up
+            arrays = [raw[m][None] for m in predictor.modalities]
+            t0 = time.perf_counter()
+            session.run(None, dict(zip(predictor.modalities, arrays, strict=True)))
+            t1 = time.perf_counter()
+            with torch.no_grad():
+                script(*[torch.from_numpy(a) for a in arrays])
+            t2 = time.perf_counter()
+            times["onnxruntime"].append(t1 - t0)
+            times["TorchScript"].append(t2 - t1)
+    eager_p50 = percentiles(eager)[0]
+    print(f"\n{'model on one recording':<44} {'p50 ms':>8} {'vs eager':>9}")
+    print(f"{'eager PyTorch':<44} {eager_p50:>8.1f} {1.0:>8.2f}x")
+    for name, seconds in times.items():
+        p50 = percentiles(seconds[1:])[0]
+        print(f"{name:<44} {p50:>8.1f} {eager_p50 / p50:>8.2f}x")
 
 
 if __name__ == "__main__":

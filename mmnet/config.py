@@ -532,12 +532,23 @@ class PredictConfig:
     device: str = "cpu"
 
 
+@dataclass
+class ExportConfig:
+    """``conf/export.yaml``: a categorization checkpoint file, the format (``onnx`` or ``torchscript``) and
+    the output file (null: beside the checkpoint)."""
+
+    checkpoint: str = MISSING
+    format: str = "onnx"
+    out: str | None = None
+
+
 # --- registration ------------------------------------------------------------------------------------
 
 SCHEMAS: dict[str, type] = {
     "train_schema": TrainConfig,
     "evaluate_schema": EvaluateConfig,
     "predict_schema": PredictConfig,
+    "export_schema": ExportConfig,
     "exploration_schema": ExplorationDataConfig,
     "classifier_schema": ClassifierModelConfig,
     "svm_schema": SVMModelConfig,
