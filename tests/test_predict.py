@@ -149,6 +149,8 @@ def test_bad_input_is_a_clear_error(runs, tiny_root, tmp_path):
         predictor.predict(folder)
     with pytest.raises(FileNotFoundError, match="expected a CY101 execution folder"):
         predictor.predict(tmp_path)
+    with pytest.raises(FileNotFoundError, match="expected a CY101 execution folder of hold"):
+        predictor.predict(_folder(tiny_root, "ball_base/trial_1/exec_1/tap"))  # another behavior's
     with pytest.raises(ValueError, match=r"frames must be uint8 RGB \[N, H, W, 3\]"):
         predictor.predict(RawRecording(frames=np.zeros((3, 90, 120), np.uint8)))
     with pytest.raises(ValueError, match="audio must be mono samples"):

@@ -4,6 +4,7 @@ their own type, a killed piece named, and nothing left running."""
 from __future__ import annotations
 
 import os
+import pickle
 import signal
 import time
 from pathlib import Path
@@ -11,7 +12,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from mmnet.data.problems import DatasetError, Problem
+from mmnet.data.problems import DatasetError, InvalidFile, Problem
 from mmnet.run import train
 from mmnet.tasks.parallel import run_forked
 from tests.configs import compose_train
@@ -23,8 +24,12 @@ def _square_with_threads(x: int) -> tuple[int, int, int]:
 
 
 def test_every_item_runs_in_a_process_of_its_own_with_one_thread():
+    before = torch.get_num_threads()
     torch.set_num_threads(2)
-    done = run_forked(_square_with_threads, [1, 2, 3], workers=2, label="items", progress=False)
+    try:
+        done = run_forked(_square_with_threads, [1, 2, 3], workers=2, label="items", progress=False)
+    finally:
+        torch.set_num_threads(before)
     assert {k: v[:2] for k, v in done.items()} == {1: (1, 1), 2: (4, 1), 3: (9, 1)}
     pids = {v[2] for v in done.values()}
     assert len(pids) == 3 and os.getpid() not in pids
@@ -43,6 +48,13 @@ def test_a_failure_is_raised_with_its_type_and_the_others_are_stopped():
         run_forked(_fail_on_two, [1, 2, 3], workers=2, label="items", progress=False)
     assert time.perf_counter() - start < 20
     assert error.value.problems[0].recording == "obj/exec_1/shake"
+
+
+def test_bad_input_errors_pickle_whole():
+    problem = Problem("obj/exec_1/shake", Path("obj/audio.wav"), "a WAV file")
+    for error in (DatasetError([problem], hint="a hint"), InvalidFile(Path("obj/ttrq0.txt"), "torques")):
+        copy = pickle.loads(pickle.dumps(error))
+        assert type(copy) is type(error) and str(copy) == str(error) and copy.__dict__ == error.__dict__
 
 
 class _Unpicklable(Exception):

@@ -214,18 +214,18 @@ def recording_at(folder: Path | str, behavior: Behavior) -> tuple[Recording, lis
     """
     folder = Path(folder)
     parts = folder.resolve().parts
-    trial, execution = (
-        (_number(parts[-3], "trial_"), _number(parts[-2], "exec_")) if len(parts) > 5 else (None,) * 2
+    expected = (
+        f"{folder}: expected a CY101 execution folder of {behavior.name}, <root>/rc_data/<object>/"
+        f"trial_<t>/exec_<k>/{behavior.folder} (or the same under <root>/vision_data_part*)"
     )
-    side = parts[-5] if len(parts) > 5 else ""
+    if len(parts) < 6 or parts[-1] != behavior.folder:
+        raise FileNotFoundError(expected)
+    trial, execution, side = _number(parts[-3], "trial_"), _number(parts[-2], "exec_"), parts[-5]
     if trial is None or execution is None or not (side == "rc_data" or side.startswith("vision_data_part")):
-        raise FileNotFoundError(
-            f"{folder}: expected a CY101 execution folder, <root>/rc_data/<object>/trial_<t>/exec_<k>/"
-            f"{behavior.folder} (or the same under <root>/vision_data_part*)"
-        )
+        raise FileNotFoundError(expected)
     if not folder.is_dir():
         raise FileNotFoundError(f"{folder}: no such folder (a CY101 execution folder of {behavior.name})")
-    root, name, place = folder.resolve().parents[4], parts[-4], Path(*parts[-4:-1], behavior.folder)
+    root, name, place = Path(*parts[:-5]), parts[-4], Path(*parts[-4:])
     dirs = {}
     if (root / "rc_data" / place).is_dir():
         dirs["rc"] = root / "rc_data" / place
