@@ -5,7 +5,8 @@ summary of the whole recording. Encoders that are recurrent in time (:class:`TTG
 :class:`VisionTTGRU`) also have ``sequence(x) -> [B, T, out_features]``, the summary after each prefix of
 the recording (step ``t`` has seen frames ``0..t`` only), for anytime prediction. The CNNs have no
 ``sequence``: their receptive fields span the recording, so anytime evaluation feeds them inputs with the
-future zeroed (same shape), which is the task's job.
+future zeroed (same shape), which is the task's job. They split as ``head(conv1(image(x)))``, so that a
+stream (`mmnet.predict.stream`) recomputes only the rows of the first convolution that new steps reach.
 
 Layouts (from the datamodule): vision uint8 ``[B, T, 3, H, W]``; audio ``[B, 2, F, Ta]`` (log-mel,
 delta); haptic ``[B, J, Th]``. The CNNs were written in Keras on channels-last ``(time, mel, channel)``
@@ -96,14 +97,20 @@ class TTGRU(nn.Module):
         h = x.new_zeros(x.shape[0], self.hidden_size)
         states = []
         for t in range(x.shape[1]):
-            a_r, a_z, a_n = gates_x[:, t].chunk(3, dim=-1)
-            c_r, c_z, c_n = self.hidden_map(h).chunk(3, dim=-1)
-            r = torch.sigmoid(a_r + c_r)
-            z = torch.sigmoid(a_z + c_z)
-            n = torch.tanh(a_n + r * c_n)
-            h = n + z * (h - n)
+            h = self.step(gates_x[:, t], h)
             states.append(h)
         return torch.stack(states, dim=1)
+
+    def step(self, gates_x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
+        """One recurrence: ``gates_x`` ``[B, 3H]`` (the input map of one frame) and the state ``h`` ``[B, H]``
+        before it give the state after it, ``[B, H]``. `sequence` is this over the frames, from zeros; a
+        stream (`mmnet.predict.stream`) keeps ``h`` between calls."""
+        a_r, a_z, a_n = gates_x.chunk(3, dim=-1)
+        c_r, c_z, c_n = self.hidden_map(h).chunk(3, dim=-1)
+        r = torch.sigmoid(a_r + c_r)
+        z = torch.sigmoid(a_z + c_z)
+        n = torch.tanh(a_n + r * c_n)
+        return n + z * (h - n)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Args: x: ``[B, T, M]``. Returns: ``[B, H]``, the state after the last frame."""
@@ -246,9 +253,16 @@ class AudioCNN(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Args: x: ``[B, 2, F, Ta]``. Returns: ``[B, 256]``."""
+        return self.head(self.conv1(self.image(x)))
+
+    def image(self, x: torch.Tensor) -> torch.Tensor:
+        """``[B, 2, F, Ta]`` -> the first convolution's input ``[B, 2, Ta, F]`` (time on axis 2)."""
         _check_shape("audio", x, self.input_shape)
-        x = x.transpose(2, 3)
-        x = self.dropout(self.pool1(F.relu(self.conv1(x))))
+        return x.transpose(2, 3)
+
+    def head(self, y: torch.Tensor) -> torch.Tensor:
+        """Everything after the first convolution: its output ``[B, 20, Ta, F]`` -> ``[B, 256]``."""
+        x = self.dropout(self.pool1(F.relu(y)))
         x = self.pool2(F.relu(self.conv2(x))).flatten(1)
         x = self.dropout(F.relu(self.fc1(x)))
         return self.dropout(F.relu(self.fc2(x)))
@@ -283,8 +297,15 @@ class HapticCNN(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Args: x: ``[B, J, Th]``. Returns: ``[B, 1024]``."""
+        return self.head(self.conv1(self.image(x)))
+
+    def image(self, x: torch.Tensor) -> torch.Tensor:
+        """``[B, J, Th]`` -> the first convolution's input ``[B, 1, Th, J]`` (time on axis 2)."""
         _check_shape("haptic", x, self.input_shape)
-        x = x.transpose(1, 2).unsqueeze(1)
-        x = self.pool1(F.relu(self.conv1(x)))
+        return x.transpose(1, 2).unsqueeze(1)
+
+    def head(self, y: torch.Tensor) -> torch.Tensor:
+        """Everything after the first convolution: its output ``[B, 32, Th, J]`` -> ``[B, 1024]``."""
+        x = self.pool1(F.relu(y))
         x = self.pool2(F.relu(self.conv2(x))).flatten(1)
         return self.dropout(F.relu(self.fc(x)))

@@ -23,7 +23,7 @@ from mmnet.data.cy101.features import (
     log_mel_delta,
     video_from_images,
 )
-from mmnet.data.cy101.layout import N_JOINTS, recording_at
+from mmnet.data.cy101.layout import N_JOINTS, read_audio, read_frame, read_torques, recording_at
 from mmnet.data.normalize import Standardizer
 from mmnet.data.problems import DatasetError, InvalidFile, Problem
 
@@ -103,6 +103,33 @@ def read_folder(folder: Path | str, prep: Preprocessing, wanted: list[str]) -> t
     except InvalidFile as error:
         raise DatasetError([Problem(recording.id, error.path, error.expected)]) from None
     return features, [p for p in problems if p.kind == "missing"]
+
+
+def read_streams(folder: Path | str, prep: Preprocessing, wanted: list[str]) -> RawRecording:
+    """The decoded streams of one execution folder (the ``wanted`` ones it holds), as a robot would hold
+    them: frames decoded as the cache decodes them (`~mmnet.data.cy101.layout.read_frame` at the target
+    size), so that `from_arrays` of them equals `read_folder` of the folder.
+
+    Raises:
+        DatasetError: for a stream present but unreadable, naming the file.
+        FileNotFoundError: for a folder that is not a CY101 execution folder of the behavior.
+    """
+    recording, problems = recording_at(folder, behavior(prep.behavior))
+    invalid = [p for p in problems if p.kind == "invalid"]
+    if invalid:
+        raise DatasetError(invalid)
+    size = (prep.settings.video_width, prep.settings.video_height)
+    streams: dict = {}
+    try:
+        if VISION in wanted and recording.frames:
+            streams["frames"] = np.stack([read_frame(path, size) for path in recording.frames])
+        if "audio" in wanted and recording.audio is not None:
+            streams["audio"], streams["audio_rate_hz"] = read_audio(recording.audio)
+        if "haptic" in wanted and recording.haptic_duration_s is not None:
+            streams["torque_times_s"], streams["torques"] = read_torques(recording.torques)
+    except InvalidFile as error:
+        raise DatasetError([Problem(recording.id, error.path, error.expected)]) from None
+    return RawRecording(**streams)
 
 
 def from_arrays(raw: RawRecording, prep: Preprocessing, wanted: list[str]) -> dict:

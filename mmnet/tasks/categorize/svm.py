@@ -52,6 +52,7 @@ from mmnet.data.cy101.handcrafted import (
     flow_vector,
     haptic_vector,
 )
+from mmnet.data.cy101.streaming import kept_steps
 from mmnet.data.splits import Fold
 
 log = logging.getLogger(__name__)
@@ -115,18 +116,13 @@ class Codebook:
         return out
 
 
-def _keep(fraction: float, length: int) -> int:
-    """Steps kept of ``length`` at ``fraction`` (as `mmnet.tasks.categorize.task.truncate`)."""
-    return max(1, int(round(fraction * length)))
-
-
 def vision_vectors(
     word_counts: np.ndarray, flow: np.ndarray, settings: HandcraftedFeatures, fraction: float = 1.0
 ) -> np.ndarray:
     """``[N, words + flow]``: bag of words and flow vector of recordings with ``[N, T, K]`` word counts and
     ``[N, T - 1, B]`` flow histograms, seen up to ``fraction`` (the last kept frame repeated after it)."""
     t = word_counts.shape[1]
-    keep = _keep(fraction, t)
+    keep = kept_steps(fraction, t)
     counts = word_counts[:, :keep].sum(axis=1) + (t - keep) * word_counts[:, keep - 1]
     flow = np.array(flow, np.float32)
     flow[:, max(keep - 1, 0) :] = 0.0  # pairs of a repeated frame do not move
@@ -152,7 +148,7 @@ def stream_vectors(
     for r in rows:
         x = np.array(array[r])
         x = x[0] if modality == "audio" else x  # [F, Ta] log-mel dB (the delta channel holds no energy)
-        keep = _keep(fraction, x.shape[-1])
+        keep = kept_steps(fraction, x.shape[-1])
         if keep < x.shape[-1]:
             x[:, keep:] = fill[:, None]
         out.append(audio_vector(x, settings) if modality == "audio" else haptic_vector(x, settings))

@@ -9,6 +9,7 @@ import torch.nn.functional as F
 from torchmetrics import MetricCollection
 from torchmetrics.classification import MulticlassAccuracy, MulticlassF1Score
 
+from mmnet.data.cy101.streaming import kept_steps
 from mmnet.models.classifier import build_classifier
 from mmnet.spec import Spec
 from mmnet.tasks.base import BaseTask
@@ -19,8 +20,10 @@ MODALITIES = ("vision", "audio", "haptic")
 def truncate(batch: dict, fraction: float) -> dict:
     """Keep the first ``fraction`` of every stream's time axis (the last axis but vision's ``T``).
 
-    What comes after is set to zero: the training mean for the normalised audio and haptic streams, and
-    for vision the last kept frame is repeated, so a model sees an interaction that stopped early.
+    Each keeps `~mmnet.data.cy101.streaming.kept_steps` of its steps (the rule a stream shares, so that
+    its estimates equal these). What comes after is set to zero: the training mean for the normalised
+    audio and haptic streams, and for vision the last kept frame is repeated, so a model sees an
+    interaction that stopped early.
     """
     out = dict(batch)
     for name in MODALITIES:
@@ -29,7 +32,7 @@ def truncate(batch: dict, fraction: float) -> dict:
         x = batch[name]
         axis = 1 if name == "vision" else x.ndim - 1
         length = x.shape[axis]
-        keep = max(1, int(round(fraction * length)))
+        keep = kept_steps(fraction, length)
         if keep >= length:
             continue
         if name == "vision":
