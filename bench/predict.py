@@ -1,6 +1,8 @@
 """Time to classify one recording from a checkpoint: reading and preprocessing, the model, the whole call,
-one recording at a time against a batch of them (the peer), and the model as eager PyTorch against its
-exports run by onnxruntime and TorchScript (`mmnet.export`), in one run.
+one recording at a time against a batch of them (the peer), the model as eager PyTorch against its
+exports run by onnxruntime and TorchScript (`mmnet.export`), and the latency of a stream's updates
+(`Predictor.stream`, 100 ms of the recording per update) beside the offline prediction of the same
+recordings, in one run.
 
     python bench/predict.py [--checkpoint RUN_DIR_OR_FILE] [--recordings 20] [--threads N]
 
@@ -22,7 +24,9 @@ import numpy as np
 import torch
 from omegaconf import OmegaConf
 
+from mmnet.data.cy101.inputs import read_streams
 from mmnet.predict import Predictor
+from mmnet.predict.stream import replay
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -96,6 +100,7 @@ def main(argv: list[str] | None = None) -> None:
     print(f"{'predict_batch of all, per recording (peer)':<44} {batch_s * 1e3:>8.1f}")
     print(f"one at a time / batched: {statistics.mean(whole) / batch_s:.2f}x")
     exported_model_times(predictor, [predictor.raw_inputs(f) for f in folders[1:]], model)
+    stream_times(predictor, folders)
 
 
 def exported_model_times(predictor: Predictor, raws: list[dict], eager: list[float]) -> None:
@@ -126,6 +131,27 @@ def exported_model_times(predictor: Predictor, raws: list[dict], eager: list[flo
     for name, seconds in times.items():
         p50 = percentiles(seconds[1:])[0]
         print(f"{name:<44} {p50:>8.1f} {eager_p50 / p50:>8.2f}x")
+
+
+def stream_times(predictor: Predictor, folders: list[Path], update_s: float = 0.1) -> None:
+    """Each recording replayed through a stream laid over the behavior's nominal length (as on the robot),
+    ``update_s`` per update as fast as they run: p50 and p95 over every update of every recording, beside
+    `Predictor.predict` of the same decoded streams (the offline per-recording time)."""
+    updates, offline = [], []
+    for k, folder in enumerate(folders):
+        streams = read_streams(folder, predictor.preprocessing, predictor.modalities)
+        latencies = [e.latency_s for _, e in replay(predictor.stream(), streams, update_s) if e is not None]
+        start = time.perf_counter()
+        predictor.predict(streams)
+        if k:  # the first is the warm-up
+            updates += latencies
+            offline.append(time.perf_counter() - start)
+    u50, u95 = percentiles(updates)
+    o50, o95 = percentiles(offline)
+    print(f"\n{'stream, ' + str(int(update_s * 1e3)) + ' ms per update':<44} {'p50 ms':>8} {'p95 ms':>8}")
+    print(f"{f'one update ({len(updates)} updates)':<44} {u50:>8.1f} {u95:>8.1f}")
+    print(f"{'predict(streams) of the whole recording':<44} {o50:>8.1f} {o95:>8.1f}")
+    print(f"update p95 / offline p50: {u95 / o50:.2f}x; target: update p95 <= 20 ms")
 
 
 if __name__ == "__main__":

@@ -521,7 +521,8 @@ class PredictConfig:
     """``conf/predict.yaml``: ``checkpoint`` a fold's checkpoint file or a run folder (its best fold by
     validation accuracy, or with ``ensemble`` the mean of its folds), or a list of them, one per behavior,
     whose probabilities multiply; ``recording`` a CY101 execution folder of that behavior, or with several
-    checkpoints the folder holding their behavior folders (``.../exec_<k>``)."""
+    checkpoints the folder holding their behavior folders (``.../exec_<k>``). ``stream`` replays the
+    recording through `~mmnet.predict.Predictor.stream`, ``update_s`` of it per update."""
 
     checkpoint: Any = MISSING
     recording: str = MISSING
@@ -530,6 +531,11 @@ class PredictConfig:
     allow_missing: bool = False
     json: bool = False
     device: str = "cpu"
+    stream: bool = False
+    update_s: float = 0.1
+    realtime: bool = True
+    duration_s: float | None = None
+    known_length: bool = False
 
 
 @dataclass

@@ -1,18 +1,4 @@
-"""Classify new recordings with a trained categorization checkpoint, without a dataset or the training stack.
-
-A checkpoint carries what preprocessing needs (`~mmnet.spec.Spec`: classes, input shapes, the fold's
-normalisation statistics, and ``preprocessing``: behavior, frame count, feature settings), so::
-
-    predictor = Predictor.load("outputs/categorize/.../fold0/checkpoints/best.ckpt")   # or a run folder
-    result = predictor.predict("data/cy101_synth/rc_data/ball_base/trial_1/exec_1/shake")
-    result.top(5)   # [("ball", 0.61), ("cup", 0.12), ...]
-
-A recording is a CY101 execution folder (its frames found under ``vision_data_part*`` as the reader finds
-them) or a `~mmnet.data.cy101.inputs.RawRecording` of in-memory streams. A run folder gives its best fold
-by validation accuracy, or with ``ensemble=True`` the mean of its folds' probabilities. Several behaviors
-of one object combine by the product of their models' probabilities (`combine`), as the report's
-behavior combination does. ``python predict.py`` is the command line.
-"""
+"""`Predictor`: a categorization checkpoint (or a run's folds) classifying new recordings."""
 
 from __future__ import annotations
 
@@ -20,59 +6,22 @@ import json
 import pickle
 import zipfile
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
-from omegaconf import ListConfig
 
-from mmnet.data.cy101.behaviors import behavior
+from mmnet.data.cy101.behaviors import behavior as behavior_named
 from mmnet.data.cy101.inputs import Preprocessing, RawRecording, from_arrays, normalise, read_folder
+from mmnet.data.cy101.streaming import Timeline
 from mmnet.data.problems import DatasetError
+from mmnet.predict.prediction import Prediction
+from mmnet.predict.stream import Stream
+from mmnet.predict.threads import one_blas_thread
 from mmnet.tasks.categorize.task import CategorizeTask
 
 Recording = Path | str | RawRecording
 """An execution folder, or in-memory streams."""
-
-
-@dataclass(frozen=True)
-class Prediction:
-    """Class probabilities of one recording (or of one object over several behaviors).
-
-    Attributes:
-        classes: the class names, in the model's label order.
-        probabilities: ``[n_classes]``, summing to 1.
-        modalities: the modalities the estimate used.
-        behaviors: the behaviors it combines (one for a single recording).
-        source: what was classified (a folder, or ``"arrays"``).
-    """
-
-    classes: tuple[str, ...]
-    probabilities: np.ndarray
-    modalities: tuple[str, ...]
-    behaviors: tuple[str, ...]
-    source: str
-
-    @property
-    def label(self) -> str:
-        """The most probable class."""
-        return self.classes[int(np.argmax(self.probabilities))]
-
-    def top(self, k: int = 5) -> list[tuple[str, float]]:
-        """The ``k`` most probable classes with their probabilities, most probable first."""
-        order = np.argsort(-self.probabilities, kind="stable")[:k]
-        return [(self.classes[i], float(self.probabilities[i])) for i in order]
-
-    def as_dict(self, k: int = 5) -> dict:
-        """Plain values for JSON: the top ``k``, every probability, what was used."""
-        return {
-            "source": self.source,
-            "behaviors": list(self.behaviors),
-            "modalities": list(self.modalities),
-            "top": [{"class": c, "probability": p} for c, p in self.top(k)],
-            "probabilities": dict(zip(self.classes, map(float, self.probabilities), strict=True)),
-        }
 
 
 class Predictor:
@@ -139,10 +88,11 @@ class Predictor:
             ValueError: for in-memory streams of the wrong shape, or ``allow_missing`` on a model not
                 trained with modality dropout, or a recording with none of the model's modalities.
         """
-        if isinstance(recording, RawRecording):
-            raw, missing = from_arrays(recording, self.preprocessing, self.modalities), []
-        else:
-            raw, missing = read_folder(recording, self.preprocessing, self.modalities)
+        with one_blas_thread():
+            if isinstance(recording, RawRecording):
+                raw, missing = from_arrays(recording, self.preprocessing, self.modalities), []
+            else:
+                raw, missing = read_folder(recording, self.preprocessing, self.modalities)
         absent = [m for m in self.modalities if m not in raw]
         if absent and not allow_missing:
             if missing:
@@ -196,32 +146,46 @@ class Predictor:
             probs.append(torch.softmax(task(batch, modalities).double(), dim=-1))
         return torch.stack(probs).mean(0).cpu().numpy()
 
+    def stream(
+        self,
+        behavior: str | None = None,
+        duration_s: float | None = None,
+        timeline: Timeline | None = None,
+        audio_rate_hz: float | None = None,
+        modalities: Sequence[str] | None = None,
+    ) -> Stream:
+        """Anytime estimates over one interaction of the model's behavior (`mmnet.predict.stream`).
+
+        Args:
+            behavior: the behavior being performed, checked against the model's (None: the model's).
+            duration_s: how long the interaction will last (default: the model's frame count at 10 fps);
+                ignored with ``timeline``.
+            timeline: each stream's length, e.g. `Timeline.of` a recording being replayed.
+            audio_rate_hz: the audio chunks' rate (default: the features' 44.1 kHz).
+            modalities: the streams that will be fed (default: all the model reads; fewer only for a
+                model trained with modality dropout).
+
+        Raises:
+            ValueError: for another behavior, a duration that is not positive, or streams the model cannot
+                do without.
+        """
+        if behavior is not None and behavior_named(behavior).name != self.behavior:
+            raise ValueError(f"{self.where[0]} is a model of {self.behavior}, not of {behavior}")
+        used = list(self.modalities if modalities is None else modalities)
+        unknown = [m for m in used if m not in self.modalities]
+        if unknown or not used:
+            raise ValueError(f"stream modalities must be some of {self.modalities}, got {used}")
+        if len(used) < len(self.modalities) and not self._drops_modalities():
+            raise ValueError(
+                f"{self.where[0]} was not trained with modality dropout, so it streams all of "
+                f"{', '.join(self.modalities)}"
+            )
+        timeline = timeline or Timeline.nominal(self.preprocessing, duration_s)
+        return Stream(self, timeline, audio_rate_hz, used)
+
     def _drops_modalities(self) -> bool:
         fusion = self.tasks[0].hparams.model.get("fusion") or {}
         return float(fusion.get("modality_dropout") or 0.0) > 0.0
-
-
-def combine(predictions: Sequence[Prediction]) -> Prediction:
-    """One object's estimate from several behaviors' predictions: the normalised product of their
-    probabilities (summed in log space).
-
-    Raises:
-        ValueError: for no predictions or predictions over different class lists.
-    """
-    if not predictions:
-        raise ValueError("combine needs at least one prediction")
-    classes = predictions[0].classes
-    if any(p.classes != classes for p in predictions):
-        raise ValueError("predictions over different class lists cannot be combined")
-    log_p = np.sum([np.log(np.maximum(p.probabilities, 1e-300)) for p in predictions], axis=0)
-    probs = np.exp(log_p - log_p.max())
-    return Prediction(
-        classes,
-        probs / probs.sum(),
-        tuple(sorted({m for p in predictions for m in p.modalities})),
-        tuple(b for p in predictions for b in p.behaviors),
-        ", ".join(p.source for p in predictions),
-    )
 
 
 def load_task(path: Path | str) -> CategorizeTask:
@@ -271,41 +235,3 @@ def finished_folds(run_dir: Path) -> list[tuple[Path, float]]:
             "fold<k>/checkpoints/best.ckpt)"
         )
     return folds
-
-
-def predict_from_config(cfg) -> dict:
-    """What ``python predict.py`` does: load the checkpoint(s), classify the recording, print a table (or
-    JSON with ``cfg.json``); returns the JSON's dict."""
-    checkpoints = list(cfg.checkpoint) if isinstance(cfg.checkpoint, ListConfig | list) else [cfg.checkpoint]
-    predictors = [Predictor.load(c, cfg.ensemble, cfg.device) for c in checkpoints]
-    recording = Path(cfg.recording)
-    predictions = []
-    for predictor in predictors:
-        folder = recording
-        if len(predictors) > 1:
-            folder = recording / behavior(predictor.behavior).folder
-        predictions.append(predictor.predict(folder, cfg.allow_missing))
-    result = combine(predictions) if len(predictions) > 1 else predictions[0]
-    out = result.as_dict(cfg.top_k) | {"checkpoints": [p.where for p in predictors]}
-    if cfg.json:
-        print(json.dumps(out, indent=2))
-    else:
-        _print_table(result, predictors, cfg.top_k)
-    return out
-
-
-def _print_table(result: Prediction, predictors: Sequence[Predictor], k: int) -> None:
-    from rich.console import Console
-    from rich.table import Table
-
-    table = Table(title=f"{result.source}", caption=f"modalities used: {', '.join(result.modalities)}")
-    table.add_column("rank", justify="right")
-    table.add_column("category")
-    table.add_column("probability", justify="right")
-    for rank, (name, p) in enumerate(result.top(k), start=1):
-        table.add_row(str(rank), name, f"{p:.3f}")
-    console = Console()
-    for predictor in predictors:
-        what = "ensemble of " if len(predictor.where) > 1 else ""
-        console.print(f"{predictor.behavior}: {what}{', '.join(predictor.where)}")
-    console.print(table)
