@@ -60,6 +60,10 @@ def test_train_runs_the_folds_and_writes_every_output(tiny_root, tmp_path):
         assert predictions["probs"].shape == (3, 3) and predictions["probs_over_time"].shape == (3, 10, 3)
         assert sorted(predictions["objects"]) == sorted(results["folds"][k]["test_objects"])
         torch.testing.assert_close(predictions["probs"].sum(-1), torch.ones(3))
+        # the validation objects' predictions, for choices that must not see the test fold
+        val = torch.load(fold / "val_predictions.pt", weights_only=False)
+        assert val["probs"].shape[1] == 3 and len(val["objects"]) == len(val["labels"]) > 0
+        assert not set(val["objects"]) & set(predictions["objects"])
 
 
 def test_same_seed_same_results(tiny_root, tmp_path):

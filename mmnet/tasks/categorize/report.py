@@ -32,6 +32,7 @@ from mmnet.report.plots import (
 from mmnet.report.runs import Run, behavior_key, find_runs, labels_of, run_data_config
 from mmnet.report.tables import metric_table
 from mmnet.tasks.categorize.ablation import AblationRow, modality_ablation
+from mmnet.tasks.categorize.active import active_report
 
 if TYPE_CHECKING:
     from torch.utils.data import DataLoader
@@ -315,8 +316,9 @@ def categorize_report(
         ``(written, table)``: file name -> path of every file written (``accuracy_table.{md,csv}``,
         ``macro_f1_table.{md,csv}``, ``fscore_<behavior>.png``, ``confusion_<behavior>_<model>.png``,
         ``accuracy_over_time.{png,csv}``, ``estimates_<behavior>_<model>.png`` (Fig. 7), and where they
-        apply ``combined_behaviors.{md,csv}`` and
-        ``modality_ablation.{md,csv}``), and the accuracy table in Markdown.
+        apply ``combined_behaviors.{md,csv}``, ``active_selection.{md,csv,png}`` (which behavior next,
+        `mmnet.tasks.categorize.active`) and ``modality_ablation.{md,csv}``), and the accuracy table in
+        Markdown.
     """
     runs = find_runs(root)
     tables = {metric: metric_table(runs, metric) for metric in ("accuracy", "macro_f1")}
@@ -330,6 +332,7 @@ def categorize_report(
     written |= _time_curves(runs, predictions, out)
     written |= _estimates_plots(runs, predictions, out, example)
     written |= _combined(runs, predictions, out)
+    written |= active_report(runs, out)
     if ablation:
         written |= _ablations(runs, out, load_batches or test_batch_loader())
     return written, f"{len(runs)} run(s)\n\n{tables['accuracy'].to_markdown()}"
