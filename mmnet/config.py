@@ -437,9 +437,25 @@ class EvalConfig:
 
 
 @dataclass
+class IncrementalConfig:
+    """``task=incremental`` (`mmnet.tasks.categorize.incremental`): ``base`` categories first, the others
+    added one at a time in a draw seeded by ``order_seed`` (the same on every fold); each addition
+    fine-tunes ``epochs`` epochs; ``memory`` old training examples at most are rehearsed (iCaRL-style),
+    with distillation of the previous network at ``distill_temperature``, weighted ``distill_weight``."""
+
+    base: int = 15
+    order_seed: int = 0
+    epochs: int = 5
+    memory: int = 60
+    distill_weight: float = 1.0
+    distill_temperature: float = 2.0
+
+
+@dataclass
 class TaskConfig:
-    """The task family: ``categorize`` (exploration data), ``segment`` (cereal recordings), ``contents``
-    (bottle clips) or ``sort`` (scenes, instructions and bottle clips).
+    """The task family: ``categorize`` (exploration data), ``incremental`` (exploration data, categories
+    added one at a time, set by ``incremental``), ``segment`` (cereal recordings), ``contents`` (bottle
+    clips) or ``sort`` (scenes, instructions and bottle clips).
 
     ``label`` names a run within its model's folder (``outputs/<task>/<data>/<model>/<label>/``): the
     behavior for categorization, the feature setting for segmentation, action and target for contents.
@@ -455,6 +471,7 @@ class TaskConfig:
     contents_run: str | None = None
     contents_overrides: list[str] = field(default_factory=list)
     stop_tolerance: float = 0.01
+    incremental: IncrementalConfig = field(default_factory=IncrementalConfig)
 
 
 @dataclass

@@ -2,7 +2,8 @@
 
 ``python evaluate.py run_dir=DIR`` calls it. Each ``results.json`` names the task family that wrote it
 (``task``; runs written before it did are categorization runs), and each family present under
-``run_dir`` writes its own files: `mmnet.tasks.categorize.report`, `mmnet.tasks.segment.report`,
+``run_dir`` writes its own files: `mmnet.tasks.categorize.report` (and for class-incremental runs
+`mmnet.tasks.categorize.incremental_report`), `mmnet.tasks.segment.report`,
 `mmnet.tasks.contents.report`, `mmnet.tasks.sort.report`.
 """
 
@@ -13,6 +14,7 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from mmnet.report.runs import task_of
+from mmnet.tasks.categorize.incremental_report import incremental_report
 from mmnet.tasks.categorize.report import LoadTestBatches, categorize_report
 from mmnet.tasks.contents.report import contents_report
 from mmnet.tasks.segment.report import segment_report
@@ -44,6 +46,7 @@ def evaluate(cfg: DictConfig, load_batches: LoadTestBatches | None = None) -> di
         "categorize": lambda: categorize_report(
             root, out, cfg.get("ablation", True), load_batches, OmegaConf.select(cfg, "eval.example")
         ),
+        "incremental": lambda: incremental_report(root, out),
         "segment": lambda: segment_report(root, out),
         "contents": lambda: contents_report(root, out),
         "sort": lambda: sort_report(root, out),

@@ -18,13 +18,20 @@ from hydra.types import RunMode
 from omegaconf import DictConfig
 
 from mmnet.data.problems import DatasetError
+from mmnet.tasks.categorize.incremental import IncrementalJob
 from mmnet.tasks.categorize.job import CategorizeJob
 from mmnet.tasks.contents.job import ContentsJob
 from mmnet.tasks.folds import cross_validate
 from mmnet.tasks.segment.job import SegmentJob
 from mmnet.tasks.sort.job import SortJob
 
-JOBS = {"categorize": CategorizeJob, "segment": SegmentJob, "contents": ContentsJob, "sort": SortJob}
+JOBS = {
+    "categorize": CategorizeJob,
+    "incremental": IncrementalJob,
+    "segment": SegmentJob,
+    "contents": ContentsJob,
+    "sort": SortJob,
+}
 """task.name -> the family's job."""
 
 MAX_FOLD_WORKERS = 5

@@ -24,6 +24,7 @@ CONF = Path(__file__).resolve().parents[1] / "conf"
 
 FAMILY_SCHEMAS = {
     "categorize": (schemas.ExplorationDataConfig, schemas.ClassifierModelConfig),
+    "incremental": (schemas.ExplorationDataConfig, schemas.ClassifierModelConfig),
     "segment": (schemas.CerealDataConfig, schemas.SegmentModelConfig),
     "contents": (schemas.BottleDataConfig, schemas.ContentsModelConfig),
     "sort": (schemas.SceneDataConfig, schemas.GroundingModelConfig),
