@@ -142,8 +142,9 @@ class Stream:
         self.timeline = timeline
         self.inputs = StreamingInputs(predictor.preprocessing, self.modalities, timeline, audio_rate_hz)
         self.lengths = self.inputs.lengths
-        self._vision = [_VisionState(task.model.encoders[VISION]) for task in predictor.tasks]
-        self._vision = self._vision if VISION in self.modalities else []
+        self._vision = [
+            _VisionState(task.model.encoders[VISION]) for task in predictor.tasks if VISION in self.modalities
+        ]
         self._convs = [
             {m: _ConvState(task.model.encoders[m], self.lengths[m]) for m in self.modalities if m != VISION}
             for task in predictor.tasks
