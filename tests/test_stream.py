@@ -148,11 +148,11 @@ def test_bad_chunks_and_requests_are_clear_errors(run, recording):
     stream = predictor.stream(timeline=Timeline.of(raw, predictor.preprocessing))
     stream.update(raw.frames[:3], raw.audio[:9000], raw.torque_times_s[:20], raw.torques[:20])
     before = dict(stream.inputs.available())
-    with pytest.raises(ValueError, match=r"frames must be uint8 RGB \[n, H, W, 3\]"):
+    with pytest.raises(ValueError, match=r"frames must be uint8 RGB \[N, H, W, 3\]"):
         stream.update(frames=raw.frames[3:4, :, :, 0], audio=raw.audio[9000:10000])
     with pytest.raises(ValueError, match="torque_times_s must increase, across chunks too"):
         stream.update(torque_times_s=raw.torque_times_s[10:12], torques=raw.torques[10:12])
-    with pytest.raises(ValueError, match=r"torques must be \[m, 7\]"):
+    with pytest.raises(ValueError, match=r"torques must be \[M, 7\]"):
         stream.update(torque_times_s=raw.torque_times_s[20:22], torques=raw.torques[20:22, :3])
     with pytest.raises(ValueError, match="torques and torque_times_s come together"):
         stream.update(torques=raw.torques[20:22])

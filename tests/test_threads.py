@@ -58,3 +58,20 @@ def test_folds_train_at_once_on_a_cpu_one_per_core_and_one_at_a_time_elsewhere()
         fold_workers(compose_train(["parallel_folds=0"]))
     with pytest.raises(ValueError, match="parallel_folds=2 with threads=2"):
         fold_workers(compose_train(["parallel_folds=2", "threads=2"]))
+
+
+def test_prediction_runs_numpy_blas_on_one_thread_and_gives_it_back():
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from mmnet.predict.threads import one_blas_thread
+
+    def blas_threads() -> list[int]:
+        return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+
+    with threadpool_limits(2, user_api="blas"):  # as numpy starts on this 2-core machine
+        before = blas_threads()
+        if not before or any(n < 2 for n in before):
+            pytest.skip("numpy's BLAS runs one thread at most here: nothing to limit")
+        with one_blas_thread():
+            assert blas_threads() == [1] * len(before)
+        assert blas_threads() == before

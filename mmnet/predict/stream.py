@@ -69,10 +69,14 @@ class _VisionState:
         self.gates: list[torch.Tensor] = []  # [1, 3H] per frame
         self.states = [torch.zeros(1, encoder.gru.hidden_size)]  # after 0, 1, ... frames
 
+    @property
+    def seen(self) -> int:
+        """Frames run so far."""
+        return len(self.gates)
+
     @torch.no_grad()
-    def advance(self, frames: np.ndarray) -> None:
-        """Run the frames after those already seen; ``frames`` uint8 ``[k, 3, H, W]`` from the first."""
-        new = frames[len(self.gates) :]
+    def advance(self, new: np.ndarray) -> None:
+        """Run the frames after those seen, ``new`` uint8 ``[k, 3, H, W]``."""
         if not len(new):
             return
         gates = self.encoder.gru.input_map(self.encoder.frames(torch.from_numpy(new)[None]))[0]
@@ -195,16 +199,18 @@ class Stream:
     @torch.no_grad()
     def _estimate(self, fraction: float, start: float) -> Estimate:
         kept = {m: kept_steps(fraction, n) for m, n in self.lengths.items()}
-        raw = self.inputs.inputs(kept)
+        raw = self.inputs.inputs({m: k for m, k in kept.items() if m != VISION})
+        if self._vision and kept[VISION] > self._vision[0].seen:  # every model has seen the same frames
+            new = self.inputs.frames(self._vision[0].seen, kept[VISION])
+            for state in self._vision:
+                state.advance(new)
         probs = []
         for k, task in enumerate(self.predictor.tasks):
             model = task.model
             features = {}
             if VISION in kept:
-                state = self._vision[k]
-                state.advance(raw[VISION])
-                features[VISION] = state.summary(kept[VISION], self.lengths[VISION])
-            for name, x in normalise({m: raw[m] for m in kept if m != VISION}, task.spec.normalizer).items():
+                features[VISION] = self._vision[k].summary(kept[VISION], self.lengths[VISION])
+            for name, x in normalise(raw, task.spec.normalizer).items():
                 features[name] = self._convs[k][name].summary(x)
             probs.append(torch.softmax(model.fusion(features, None).double(), dim=-1))
         p = torch.stack(probs).mean(0)[0].numpy()
@@ -245,19 +251,21 @@ def replay(
     started = time.perf_counter()
     ticks = int(np.ceil(max(ends) / update_s + 1e-9))
     for tick in range(1, ticks + 1):
-        t = tick * update_s if tick < ticks else np.inf  # the last update gives what is left
+        t, last = tick * update_s, tick == ticks  # the last update gives what is left
         if realtime:
-            time.sleep(max(0.0, started + tick * update_s - time.perf_counter()))
+            time.sleep(max(0.0, started + t - time.perf_counter()))
         chunks, upto = {}, {}
         if frames is not None:
-            upto["frames"] = min(len(frames), int(min(t, len(frames)) * VIDEO_RATE_HZ + 1e-9) + 1)
+            upto["frames"] = len(frames) if last else min(len(frames), int(t * VIDEO_RATE_HZ + 1e-9) + 1)
             chunks["frames"] = frames[fed["frames"] : upto["frames"]]
         if audio is not None:
-            upto["audio"] = len(audio) if t == np.inf else min(len(audio), int(t * recording.audio_rate_hz))
+            upto["audio"] = len(audio) if last else min(len(audio), int(t * recording.audio_rate_hz))
             chunks["audio"] = audio[fed["audio"] : upto["audio"]]
         if torque_t is not None:
-            upto["torques"] = int(np.searchsorted(torque_t, t + 1e-9, side="right"))
+            upto["torques"] = (
+                len(torque_t) if last else int(np.searchsorted(torque_t, t + 1e-9, side="right"))
+            )
             chunks["torque_times_s"] = times[fed["torques"] : upto["torques"]]
             chunks["torques"] = recording.torques[fed["torques"] : upto["torques"]]
         fed.update(upto)
-        yield tick * update_s, stream.update(**chunks)
+        yield t, stream.update(**chunks)

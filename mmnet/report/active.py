@@ -27,8 +27,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-FLOOR = 1e-12
-"""Smallest probability used in logs and products."""
+from mmnet.report.combine import LOG_FLOOR
+
+FLOOR = LOG_FLOOR
+"""Smallest probability used in logs and products (the behavior combination's)."""
 
 
 @dataclass(frozen=True)
@@ -70,6 +72,13 @@ def _softmax(logits: np.ndarray) -> np.ndarray:
 def entropy(p: np.ndarray) -> np.ndarray:
     """Shannon entropy (nats) over the last axis."""
     return -(p * np.log(np.maximum(p, FLOOR))).sum(axis=-1)
+
+
+def product_nll(obs: Observations) -> float:
+    """Mean negative log-likelihood of the labels under the normalised product of all behaviors."""
+    log_p = np.log(np.maximum(obs.probs, FLOOR)).sum(axis=1)
+    log_p -= np.logaddexp.reduce(log_p, axis=1, keepdims=True)
+    return float(-log_p[np.arange(len(obs.labels)), obs.labels].mean())
 
 
 def fit_temperature(probs: np.ndarray, labels: np.ndarray) -> float:

@@ -49,6 +49,41 @@ def _keyed(predictions: Mapping, where: str) -> dict[tuple[str, int], int]:
     return {k: i for i, k in enumerate(keys)}
 
 
+def align(parts: Mapping[str, Mapping], where: str) -> tuple[list[tuple[str, int]], np.ndarray, np.ndarray]:
+    """The examples that every behavior's predictions hold, matched on (object, execution).
+
+    Args:
+        parts: behavior -> one fold's ``predictions.pt`` dict (``objects``, ``executions``, ``labels``,
+            ``probs`` ``[N, C]``, ``classes``).
+        where: the fold, for messages.
+
+    Returns:
+        the common ``(object, execution)`` keys, sorted (empty when there are none); their probabilities
+        ``[N, B, C]`` float64, behaviors in ``parts``' order; their labels ``[N]``.
+
+    Raises:
+        ValueError: for behaviors with different classes, an example labelled differently, or an
+            example that appears twice.
+    """
+    behaviors = list(parts)
+    classes = [list(p["classes"]) for p in parts.values()]
+    if any(c != classes[0] for c in classes):
+        raise ValueError(f"{where}: behaviors {behaviors} have different classes {classes}")
+    keyed = [_keyed(p, f"{b} {where}") for b, p in parts.items()]
+    common = sorted(set.intersection(*(set(k) for k in keyed)))
+    rows = [[k[key] for key in common] for k in keyed]
+    probs = np.stack(
+        [np.asarray(p["probs"], dtype=np.float64)[r] for p, r in zip(parts.values(), rows, strict=True)],
+        axis=1,
+    )
+    labels = [np.asarray(p["labels"])[r] for p, r in zip(parts.values(), rows, strict=True)]
+    for b, these in zip(behaviors, labels, strict=True):
+        if not np.array_equal(these, labels[0]):
+            bad = common[int(np.flatnonzero(these != labels[0])[0])]
+            raise ValueError(f"{where}: {b} labels {bad} differently from {behaviors[0]}")
+    return common, probs, labels[0].astype(np.int64)
+
+
 def combine_behaviors(predictions: Mapping[str, Mapping[int, Mapping]]) -> Combined:
     """Combine ``predictions[behavior][fold]`` (each a ``predictions.pt`` dict) by summed log probability.
 
@@ -69,24 +104,10 @@ def combine_behaviors(predictions: Mapping[str, Mapping[int, Mapping]]) -> Combi
     folds = sorted(set.intersection(*(set(predictions[b]) for b in behaviors)))
     kept, accuracy, examples = [], [], []
     for fold in folds:
-        parts = [predictions[b][fold] for b in behaviors]
-        classes = [list(p["classes"]) for p in parts]
-        if any(c != classes[0] for c in classes):
-            raise ValueError(f"fold {fold}: behaviors {list(behaviors)} have different classes {classes}")
-        keyed = [_keyed(p, f"{b} fold {fold}") for b, p in zip(behaviors, parts, strict=True)]
-        common = sorted(set.intersection(*(set(k) for k in keyed)))
+        common, probs, labels = align({b: predictions[b][fold] for b in behaviors}, f"fold {fold}")
         if not common:
             continue
-        log_p = np.zeros((len(common), len(classes[0])))
-        labels = None
-        for b, p, k in zip(behaviors, parts, keyed, strict=True):
-            rows = [k[key] for key in common]
-            log_p += np.log(np.maximum(np.asarray(p["probs"], dtype=np.float64)[rows], LOG_FLOOR))
-            these = np.asarray(p["labels"])[rows]
-            if labels is not None and not np.array_equal(these, labels):
-                bad = common[int(np.flatnonzero(these != labels)[0])]
-                raise ValueError(f"fold {fold}: {b} labels {bad} differently from {behaviors[0]}")
-            labels = these
+        log_p = np.log(np.maximum(probs, LOG_FLOOR)).sum(axis=1)
         accuracy.append(float((log_p.argmax(axis=1) == labels).mean()))
         examples.append(len(common))
         kept.append(fold)

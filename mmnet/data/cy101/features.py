@@ -77,12 +77,32 @@ def resample_last_axis(x: np.ndarray, n: int) -> np.ndarray:
     return out.reshape(*x.shape[:-1], n)
 
 
+def resized(image: np.ndarray, settings: ExplorationFeatures) -> np.ndarray:
+    """One RGB frame ``[H, W, 3]`` at the features' size, by area averaging."""
+    return cv2.resize(image, (settings.video_width, settings.video_height), interpolation=cv2.INTER_AREA)
+
+
+def channels_first(images: list[np.ndarray]) -> np.ndarray:
+    """Frames ``[H, W, 3]`` stacked as the models read them: ``[N, 3, H, W]``, contiguous."""
+    return np.ascontiguousarray(np.stack(images).transpose(0, 3, 1, 2))
+
+
+def checked_images(images: np.ndarray, at_least: int = 1) -> np.ndarray:
+    """``images`` as uint8 RGB ``[N, H, W, 3]``; raises ValueError for another type or shape, or fewer
+    than ``at_least`` frames."""
+    images = np.asarray(images)
+    if images.dtype != np.uint8 or images.ndim != 4 or images.shape[-1] != 3 or len(images) < at_least:
+        raise ValueError(
+            f"frames must be uint8 RGB [N, H, W, 3] with N >= {at_least}, got {images.dtype} {images.shape}"
+        )
+    return images
+
+
 def video(frames: tuple, n_frames: int, settings: ExplorationFeatures) -> np.ndarray:
     """``[n_frames, 3, H, W]`` uint8 RGB: equally spaced frames (JPEG paths), resized with area averaging."""
     size = (settings.video_width, settings.video_height)
     chosen = [frames[i] for i in equally_spaced(len(frames), n_frames)]
-    images = [cv2.resize(read_frame(p, size), size, interpolation=cv2.INTER_AREA) for p in chosen]
-    return np.ascontiguousarray(np.stack(images).transpose(0, 3, 1, 2))
+    return channels_first([resized(read_frame(p, size), settings) for p in chosen])
 
 
 def video_from_images(images: np.ndarray, n_frames: int, settings: ExplorationFeatures) -> np.ndarray:
@@ -95,15 +115,8 @@ def video_from_images(images: np.ndarray, n_frames: int, settings: ExplorationFe
     Raises:
         ValueError: for frames that are not uint8 ``[N, H, W, 3]``.
     """
-    images = np.asarray(images)
-    if images.dtype != np.uint8 or images.ndim != 4 or images.shape[-1] != 3 or len(images) == 0:
-        raise ValueError(
-            f"frames must be uint8 RGB [N, H, W, 3] with N >= 1, got {images.dtype} {images.shape}"
-        )
-    size = (settings.video_width, settings.video_height)
-    chosen = [images[i] for i in equally_spaced(len(images), n_frames)]
-    resized = [cv2.resize(image, size, interpolation=cv2.INTER_AREA) for image in chosen]
-    return np.ascontiguousarray(np.stack(resized).transpose(0, 3, 1, 2))
+    images = checked_images(images)
+    return channels_first([resized(images[i], settings) for i in equally_spaced(len(images), n_frames)])
 
 
 def log_mel_delta(

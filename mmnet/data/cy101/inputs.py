@@ -151,16 +151,32 @@ def from_arrays(raw: RawRecording, prep: Preprocessing, wanted: list[str]) -> di
             )
         out["audio"] = log_mel_delta(samples, float(raw.audio_rate_hz), lengths["audio"], prep.settings)
     if "haptic" in wanted and raw.torques is not None:
-        t_s, torques = np.asarray(raw.torque_times_s, dtype=np.float64), np.asarray(raw.torques)
-        if torques.ndim != 2 or torques.shape[1] != N_JOINTS or t_s.shape != (len(torques),) or len(t_s) < 2:
-            raise ValueError(
-                f"torques must be [M, {N_JOINTS}] with M >= 2 sample times torque_times_s [M], got "
-                f"{list(torques.shape)} and {list(t_s.shape)}"
-            )
-        if np.any(np.diff(t_s) <= 0):
-            raise ValueError("torque_times_s must increase")
-        out["haptic"] = haptic(t_s, torques.astype(np.float64), lengths["haptic"])
+        t_s, torques = checked_torques(raw.torque_times_s, raw.torques)
+        out["haptic"] = haptic(t_s, torques, lengths["haptic"])
     return out
+
+
+def checked_torques(
+    torque_times_s, torques, at_least: int = 2, after: float | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Sample times ``[M]`` and joint torques ``[M, 7]`` as float64.
+
+    Args:
+        at_least: the fewest samples accepted.
+        after: the time of the sample before these (a stream's previous chunk): the first must be later.
+
+    Raises:
+        ValueError: for other shapes, fewer samples, or times that do not increase.
+    """
+    t_s, values = np.asarray(torque_times_s, dtype=np.float64), np.asarray(torques, dtype=np.float64)
+    if values.ndim != 2 or values.shape[1] != N_JOINTS or t_s.shape != (len(values),) or len(t_s) < at_least:
+        raise ValueError(
+            f"torques must be [M, {N_JOINTS}] with M >= {at_least} sample times torque_times_s [M], got "
+            f"{list(values.shape)} and {list(t_s.shape)}"
+        )
+    if np.any(np.diff(t_s if after is None else np.concatenate([[after], t_s])) <= 0):
+        raise ValueError("torque_times_s must increase" + ("" if after is None else ", across chunks too"))
+    return t_s, values
 
 
 def normalise(inputs: dict, normalizer: dict) -> dict:

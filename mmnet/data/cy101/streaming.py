@@ -27,14 +27,19 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
-import cv2
 import librosa
 import numpy as np
 
 from mmnet.data.cy101.behaviors import VIDEO_RATE_HZ
-from mmnet.data.cy101.features import DELTA_WIDTH, delta, equally_spaced
-from mmnet.data.cy101.inputs import Preprocessing, RawRecording
-from mmnet.data.cy101.layout import N_JOINTS
+from mmnet.data.cy101.features import (
+    DELTA_WIDTH,
+    channels_first,
+    checked_images,
+    delta,
+    equally_spaced,
+    resized,
+)
+from mmnet.data.cy101.inputs import Preprocessing, RawRecording, checked_torques
 
 STREAMS = ("vision", "audio", "haptic")
 
@@ -128,7 +133,6 @@ class StreamingInputs:
         self.audio_rate_hz = float(audio_rate_hz or settings.audio_rate_hz)
         if not self.audio_rate_hz > 0:
             raise ValueError(f"audio_rate_hz must be positive, got {audio_rate_hz!r}")
-        self._size = (settings.video_width, settings.video_height)
         self._chosen = equally_spaced(timeline.frames, prep.n_frames)
         self._frames: list[np.ndarray] = []  # every frame so far, resized, [H, W, 3]
         self._audio: list[np.ndarray] = []  # the chunks as given
@@ -139,7 +143,10 @@ class StreamingInputs:
             self._resampler = soxr.ResampleStream(
                 self.audio_rate_hz, settings.audio_rate_hz, 1, dtype="float32", quality="HQ"
             )
-        self._samples = np.zeros(settings.n_fft // 2, np.float32)  # at the features' rate, centre-padded
+        half = settings.n_fft // 2
+        # the timeline's samples at the features' rate, zero-padded at both ends as librosa centres frames
+        self._signal = np.zeros(half + timeline.audio_samples + half, np.float32)
+        self._received = 0  # samples at the features' rate so far, those past the timeline too
         mel_frames = 1 + timeline.audio_samples // settings.hop_length
         self._log_mel = _LogMelDelta(settings, mel_frames, self.lengths)
         self._torque_t: list[np.ndarray] = []
@@ -167,14 +174,16 @@ class StreamingInputs:
         """
         checked = self._checked(frames, audio, torque_times_s, torques)
         if "frames" in checked:
-            size = self._size
-            self._frames += [cv2.resize(f, size, interpolation=cv2.INTER_AREA) for f in checked["frames"]]
+            self._frames += [resized(f, self.prep.settings) for f in checked["frames"]]
         if "audio" in checked:
             samples = checked["audio"]
             self._audio.append(samples)
             if self._resampler is not None:
                 samples = self._resampler.resample_chunk(samples)
-            self._samples = np.concatenate([self._samples, samples])
+            start = self.prep.settings.n_fft // 2 + self._received
+            within = samples[: max(0, self.timeline.audio_samples - self._received)]
+            self._signal[start : start + len(within)] = within
+            self._received += len(samples)
         if "torques" in checked and len(checked["torques"]):
             self._torque_t.append(checked["torque_times_s"])
             self._torques.append(checked["torques"])
@@ -182,29 +191,17 @@ class StreamingInputs:
     def _checked(self, frames, audio, torque_times_s, torques) -> dict[str, np.ndarray]:
         out = {}
         if frames is not None:
-            frames = np.asarray(frames)
-            if frames.dtype != np.uint8 or frames.ndim != 4 or frames.shape[-1] != 3:
-                raise ValueError(f"frames must be uint8 RGB [n, H, W, 3], got {frames.dtype} {frames.shape}")
-            out["frames"] = frames
+            out["frames"] = checked_images(frames, at_least=0)
         if audio is not None:
             samples = np.asarray(audio, dtype=np.float32)
             if samples.ndim != 1:
-                raise ValueError(f"audio must be mono samples [s], got shape {samples.shape}")
+                raise ValueError(f"audio must be mono samples [S], got shape {samples.shape}")
             out["audio"] = samples
         if (torque_times_s is None) != (torques is None):
             raise ValueError("torques and torque_times_s come together")
         if torques is not None:
-            t_s = np.asarray(torque_times_s, dtype=np.float64)
-            values = np.asarray(torques, dtype=np.float64)
-            if values.ndim != 2 or values.shape[1] != N_JOINTS or t_s.shape != (len(values),):
-                raise ValueError(
-                    f"torques must be [m, {N_JOINTS}] with sample times torque_times_s [m], got "
-                    f"{list(values.shape)} and {list(t_s.shape)}"
-                )
-            previous = self._torque_t[-1][-1:] if self._torque_t else []
-            if np.any(np.diff(np.concatenate([previous, t_s])) <= 0):
-                raise ValueError("torque_times_s must increase, across chunks too")
-            out["torque_times_s"], out["torques"] = t_s, values
+            after = float(self._torque_t[-1][-1]) if self._torque_t else None
+            out["torque_times_s"], out["torques"] = checked_torques(torque_times_s, torques, 0, after)
         return out
 
     # --- what is final --------------------------------------------------------------------------------
@@ -238,13 +235,24 @@ class StreamingInputs:
             raise ValueError(f"steps not final yet (wanted, final): {late}")
         out = {}
         if "vision" in keep:
-            chosen = [self._frames[i] for i in self._chosen[: keep["vision"]]]
-            out["vision"] = np.ascontiguousarray(np.stack(chosen).transpose(0, 3, 1, 2))
+            out["vision"] = self.frames(0, keep["vision"])
         if "audio" in keep:
             out["audio"] = self._audio_final()[1][..., : keep["audio"]]
         if "haptic" in keep:
             out["haptic"] = self._haptic_steps(keep["haptic"])
         return out
+
+    def frames(self, start: int, stop: int) -> np.ndarray:
+        """Vision steps ``start..stop-1``, uint8 ``[stop - start, 3, H, W]`` (a stream's new frames alone,
+        rather than every step again).
+
+        Raises:
+            ValueError: for steps not final yet.
+        """
+        final = self.available()["vision"]
+        if stop > final:
+            raise ValueError(f"vision steps not final yet: wanted {stop}, final {final}")
+        return channels_first([self._frames[i] for i in self._chosen[start:stop]])
 
     def recording(self) -> RawRecording:
         """Everything received, as one recording (the resized frames, the audio as given)."""
@@ -263,18 +271,13 @@ class StreamingInputs:
         """Final audio steps and their values ``[2, F, k]``."""
         settings = self.prep.settings
         hop, n_fft = settings.hop_length, settings.n_fft
-        received = len(self._samples) - n_fft // 2
-        ended = received >= self.timeline.audio_samples
-        if ended:
+        if self._received >= self.timeline.audio_samples:  # the last windows reach into the end's zeros
             final = self._log_mel.total
         else:
-            final = min(self._log_mel.total, max(0, (received - n_fft // 2) // hop + 1))
+            final = min(self._log_mel.total, max(0, (self._received - n_fft // 2) // hop + 1))
         done = self._log_mel.frames
-        if final > done:  # the frames whose windows have fully arrived (at the end: zero-padded, centred)
-            signal = self._samples[: n_fft // 2 + self.timeline.audio_samples]
-            if ended:
-                signal = np.concatenate([signal, np.zeros(n_fft // 2, np.float32)])
-            self._log_mel.add(signal[done * hop : (final - 1) * hop + n_fft])
+        if final > done:  # the frames whose windows have fully arrived
+            self._log_mel.add(self._signal[done * hop : (final - 1) * hop + n_fft])
         return self._log_mel.steps()
 
     # --- haptic ---------------------------------------------------------------------------------------
@@ -327,6 +330,7 @@ class _LogMelDelta:
         self.db = self.log.copy()  # clipped at the floor
         self.slope = self.log.copy()  # final delta frames
         self.values = np.zeros((2 * settings.n_mels, 0))  # final steps, float64 before the cast
+        self.steps32 = np.zeros((2, settings.n_mels, 0), np.float32)  # the same, as the features hold them
         self.floor = -np.inf
 
     @property
@@ -371,4 +375,5 @@ class _LogMelDelta:
             rows = np.concatenate([self.db[:, :final], self.slope])
             new = [np.interp(self.grid_new[done:n], self.grid_old[:final], row) for row in rows]
             self.values = np.concatenate([self.values, np.stack(new)], axis=1)
-        return n, self.values.reshape(2, self.settings.n_mels, -1).astype(np.float32)
+            self.steps32 = self.values.reshape(2, self.settings.n_mels, -1).astype(np.float32)
+        return n, self.steps32

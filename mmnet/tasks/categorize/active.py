@@ -30,9 +30,11 @@ from mmnet.report.active import (
     fit_temperature,
     fixed_order,
     greedy,
+    product_nll,
     random_orders,
     stop_at,
 )
+from mmnet.report.combine import align
 from mmnet.report.runs import Run, behavior_key, labels_of, load_predictions
 
 log = logging.getLogger(__name__)
@@ -55,31 +57,17 @@ def observations(runs: list[Run], fold: int, split: str) -> tuple[Observations, 
 
     Raises:
         FileNotFoundError: for a run without the fold's file; ValueError: for runs that disagree on the
-            classes or an example's label, or share no example.
+            classes or an example's label, or share no example (`mmnet.report.combine.align`).
     """
     runs = sorted(runs, key=lambda r: behavior_key(r.behavior))
     name = "predictions.pt" if split == "test" else "val_predictions.pt"
-    parts = [load_predictions(r.path / f"fold{fold}" / name) for r in runs]
-    classes = [list(p["classes"]) for p in parts]
-    if any(c != classes[0] for c in classes):
-        raise ValueError(f"fold {fold}: the behaviors' runs have different classes")
-    keyed = [
-        {(str(o), int(e)): i for i, (o, e) in enumerate(zip(p["objects"], p["executions"], strict=True))}
-        for p in parts
-    ]
-    common = sorted(set.intersection(*(set(k) for k in keyed)))
+    parts = {r.behavior: load_predictions(r.path / f"fold{fold}" / name) for r in runs}
+    common, probs, labels = align(parts, f"fold {fold}")
     if not common:
         raise ValueError(f"fold {fold}: the behaviors share no {split} example")
-    rows = [[k[c] for c in common] for k in keyed]
-    probs = np.stack(
-        [np.asarray(p["probs"], np.float64)[r] for p, r in zip(parts, rows, strict=True)], axis=1
-    )
-    labels = [np.asarray(p["labels"])[r] for p, r in zip(parts, rows, strict=True)]
-    if any(not np.array_equal(lab, labels[0]) for lab in labels):
-        raise ValueError(f"fold {fold}: the behaviors' runs label an example differently")
-    costs = np.array([float(np.asarray(p["time_s"])[-1]) for p in parts])
+    costs = np.array([float(np.asarray(p["time_s"])[-1]) for p in parts.values()])
     executions = np.array([e for _, e in common])
-    return Observations(probs, labels[0].astype(np.int64), tuple(r.behavior for r in runs), costs), executions
+    return Observations(probs, labels, tuple(parts), costs), executions
 
 
 def _rows(obs: Observations, rows: np.ndarray) -> Observations:
@@ -103,12 +91,6 @@ def cross_fitted(
     )
 
 
-def _product_nll(obs: Observations) -> float:
-    log_p = np.log(np.maximum(obs.probs, 1e-12)).sum(axis=1)
-    log_p -= np.logaddexp.reduce(log_p, axis=1, keepdims=True)
-    return float(-log_p[np.arange(len(obs.labels)), obs.labels].mean())
-
-
 @dataclass(frozen=True)
 class FoldResult:
     """One fold's explorations of its test examples (see `mmnet.report.active`)."""
@@ -130,7 +112,7 @@ def explore_fold(runs: list[Run], fold: int, seed: int = 0) -> FoldResult:
     if test.behaviors != val.behaviors:
         raise ValueError(f"fold {fold}: test and validation examples cover different behaviors")
     temperatures = np.array([fit_temperature(val.probs[:, b], val.labels) for b in range(len(val.behaviors))])
-    calibrated = _product_nll(val.tempered(temperatures)) < _product_nll(val)
+    calibrated = product_nll(val.tempered(temperatures)) < product_nll(val)
     if calibrated:
         test, val = test.tempered(temperatures), val.tempered(temperatures)
     scores = {

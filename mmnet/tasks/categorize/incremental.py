@@ -48,6 +48,18 @@ MASKED = -1e9
 """The logit of a category the network has not met yet."""
 
 
+def category_mask(n_classes: int, seen) -> torch.Tensor:
+    """bool ``[n_classes]``, True for the category indices ``seen``."""
+    mask = torch.zeros(n_classes, dtype=torch.bool)
+    mask[list(seen)] = True
+    return mask
+
+
+def masked(logits: torch.Tensor, seen: torch.Tensor) -> torch.Tensor:
+    """``logits`` ``[B, C]`` with the categories not ``seen`` (bool ``[C]``) set to `MASKED`."""
+    return logits.masked_fill(~seen, MASKED)
+
+
 class IncrementalTask(CategorizeTask):
     """`CategorizeTask` over the categories seen so far, with optional distillation of a teacher.
 
@@ -71,9 +83,7 @@ class IncrementalTask(CategorizeTask):
         distill_temperature: float = 2.0,
     ) -> None:
         super().__init__(spec, model, lr, weight_decay, label_smoothing, frozen)
-        mask = torch.zeros(len(self.spec.classes), dtype=torch.bool)
-        mask[list(seen)] = True
-        self.register_buffer("seen", mask)
+        self.register_buffer("seen", category_mask(len(self.spec.classes), seen))
         self._teacher: list[IncrementalTask] = []  # a list: not a submodule, not in the checkpoint
 
     def see(self, category: int) -> None:
@@ -84,7 +94,7 @@ class IncrementalTask(CategorizeTask):
         self._teacher = [] if teacher is None else [teacher.eval().requires_grad_(False)]
 
     def forward(self, batch: dict, modalities=None) -> torch.Tensor:
-        return super().forward(batch, modalities).masked_fill(~self.seen, MASKED)
+        return masked(super().forward(batch, modalities), self.seen)
 
     def evaluate(self, batch: dict, stage: str):
         logits = self(batch)
@@ -153,9 +163,8 @@ class ExemplarMemory:
 class NearestClassMean:
     """Nearest class mean on L2-normalised embeddings (cosine similarity to each category's mean)."""
 
-    def __init__(self, n_classes: int) -> None:
+    def __init__(self) -> None:
         self.means: dict[int, np.ndarray] = {}
-        self.n_classes = n_classes
 
     def add(self, category: int, embeddings: np.ndarray) -> None:
         mean = embeddings.mean(axis=0)
@@ -221,7 +230,7 @@ class IncrementalJob(CategorizeJob):
         _, joint = fit_and_select(cfg, self._task(every.spec, options), every, fold_dir / "joint")
         if task is None or joint is None:
             return None
-        steps = self._steps(task, (joint, every), datamodule, base, added, of, labels)
+        steps = self._steps(task, joint, every, datamodule, base, added, of, labels)
         metrics = {
             "fold": index,
             "classes": classes,
@@ -240,13 +249,12 @@ class IncrementalJob(CategorizeJob):
         )
         return metrics
 
-    def _steps(self, base_task, joint, datamodule, base, added, rows, labels) -> dict[str, list[dict]]:
+    def _steps(self, base_task, joint, every, datamodule, base, added, rows, labels) -> dict[str, list[dict]]:
         """Each method's accuracies (old, new, overall) after the base and after each addition.
 
-        ``joint`` is the network trained on every category and its datamodule, whose statistics (of all
-        the training rows) normalise its inputs; the others' inputs are normalised with the base training
-        rows' (``datamodule``), as they were trained."""
-        joint, every = joint
+        ``joint`` is the network trained on every category; ``every``'s statistics (of all the training
+        rows) normalise its inputs. The others' inputs are normalised with the base training rows'
+        (``datamodule``), as they were trained."""
         settings = self.cfg.task.incremental
 
         def loader(rows_: np.ndarray, shuffle: bool = False) -> DataLoader:
@@ -254,7 +262,7 @@ class IncrementalJob(CategorizeJob):
 
         train_of = {c: rows["train"][labels[rows["train"]] == c] for c in [*base, *added]}
         naive, icarl = base_task.clone(), base_task.clone()
-        ncm = NearestClassMean(len(self.data.features.classes))
+        ncm = NearestClassMean()
         memory = ExemplarMemory(int(settings.memory))
         for c in base:
             embeddings = _embed(base_task, loader(train_of[c]))
@@ -370,7 +378,5 @@ def _classify(task: CategorizeTask, loader: DataLoader, seen: list[int] | None =
     task.eval()
     logits = torch.cat([task(batch) for batch in loader])
     if seen is not None:
-        mask = torch.zeros(logits.shape[1], dtype=torch.bool)
-        mask[seen] = True
-        logits = logits.masked_fill(~mask, MASKED)
+        logits = masked(logits, category_mask(logits.shape[1], seen))
     return logits.argmax(dim=1).numpy()

@@ -46,6 +46,12 @@ def test_the_head_masks_unseen_categories_and_distilling_an_equal_teacher_adds_n
     task.teach(task.clone())
     distilled, *_ = task.evaluate(batch, "train")
     torch.testing.assert_close(distilled, alone)
+    other = task.clone()
+    with torch.no_grad():
+        other.model.fusion.fuse.weight.mul_(-1.0)  # a teacher that disagrees
+    task.teach(other)
+    assert task.evaluate(batch, "train")[0] > alone + 1e-3
+    task.teach(None)
     twin = task.clone()
     assert twin.seen.tolist() == [True, True, True] and twin.hparams.seen == [0, 2]  # the buffer is the truth
     torch.testing.assert_close(twin(batch), task(batch))
@@ -53,7 +59,7 @@ def test_the_head_masks_unseen_categories_and_distilling_an_equal_teacher_adds_n
 
 def test_nearest_class_mean_adds_a_category_without_changing_the_old_ones():
     rng = np.random.default_rng(0)
-    ncm = NearestClassMean(5)
+    ncm = NearestClassMean()
     for c in range(4):
         ncm.add(c, _unit(rng, 10) + 0.5 * np.eye(8)[c])
     queries = _unit(rng, 200)
