@@ -177,10 +177,11 @@ class VisionTTGRU(nn.Module):
                 f"got {x.dtype} {list(x.shape)}"
             )
         b, t = x.shape[:2]
-        # reorder the bytes before widening them (4x less to move), then normalise in place
-        pixels = x.permute(0, 1, 3, 4, 2).contiguous().to(self.mean.dtype)
-        pixels.mul_(1.0 / (255.0 * self.std)).sub_(self.mean / self.std)
-        return pixels.reshape(b, t, -1)
+        # normalise channels-first, where each channel's scale and shift cover H*W contiguous values (2.4x
+        # faster than over a trailing axis of 3 on this CPU; bit for bit the same), then reorder
+        pixels = x.to(self.mean.dtype)
+        pixels.mul_((1.0 / (255.0 * self.std))[:, None, None]).sub_((self.mean / self.std)[:, None, None])
+        return pixels.permute(0, 1, 3, 4, 2).reshape(b, t, -1)
 
     def sequence(self, x: torch.Tensor) -> torch.Tensor:
         """Args: x: uint8 ``[B, T, 3, H, W]``. Returns: ``[B, T, H_hidden]``."""
@@ -204,15 +205,31 @@ def _pool(size: tuple[int, int], kernel: tuple[int, int], stride: tuple[int, int
 
 class _SameConv2d(nn.Conv2d):
     """Stride-1 convolution with Keras' 'same' padding: the odd extra row or column of an even kernel
-    goes after the input, as in TensorFlow (padded explicitly: ``padding="same"`` warns on even kernels)."""
+    goes after the input, as in TensorFlow (padded explicitly: ``padding="same"`` warns on even kernels).
 
-    def __init__(self, in_channels: int, out_channels: int, kernel: tuple[int, int]) -> None:
+    ``channels_last_with_grad``: while autograd records, convolve a channels-last copy of the padded
+    input. oneDNN's weight gradient of the audio CNN's 57x6 kernel over a batch of 5 is 2-3x faster so on
+    this CPU (`bench/train_step.py`); without gradients the default layout is as fast or faster, and the
+    values are the same up to float rounding either way.
+    """
+
+    def __init__(
+        self,
+        in_channels: int,
+        out_channels: int,
+        kernel: tuple[int, int],
+        channels_last_with_grad: bool = False,
+    ) -> None:
         super().__init__(in_channels, out_channels, kernel)
         (kt, kw) = kernel
         self.same = ((kw - 1) // 2, kw // 2, (kt - 1) // 2, kt // 2)
+        self.channels_last_with_grad = channels_last_with_grad
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return super().forward(F.pad(x, self.same))
+        padded = F.pad(x, self.same)
+        if self.channels_last_with_grad and torch.is_grad_enabled():
+            padded = padded.contiguous(memory_format=torch.channels_last)
+        return super().forward(padded)
 
 
 def _check_shape(name: str, x: torch.Tensor, shape: tuple[int, ...]) -> None:
@@ -242,9 +259,9 @@ class AudioCNN(nn.Module):
             raise ValueError(f"AudioCNN input_shape must be (channels, F, Ta), got {list(input_shape)}")
         channels, mel, steps = self.input_shape
         p = _check_dropout(dropout)
-        self.conv1 = _SameConv2d(channels, 20, (57, 6))
+        self.conv1 = _SameConv2d(channels, 20, (57, 6), channels_last_with_grad=True)
         self.pool1, size = _pool((steps, mel), (4, 4), (4, 4))
-        self.conv2 = _SameConv2d(20, 40, (1, 3))
+        self.conv2 = _SameConv2d(20, 40, (1, 3), channels_last_with_grad=True)
         self.pool2, size = _pool(size, (4, 4), (4, 4))
         self.fc1 = nn.Linear(40 * size[0] * size[1], 256)
         self.fc2 = nn.Linear(256, 256)

@@ -231,3 +231,31 @@ def test_cnn_gradients_reach_every_parameter():
         encoder(x).sum().backward()
         for name, p in encoder.named_parameters():
             assert p.grad is not None and p.grad.abs().sum() > 0, name
+
+
+def test_audio_cnn_trains_channels_last_with_the_same_values_and_gradients():
+    """The layout switch under autograd changes float rounding only: outputs and every gradient agree with
+    the default layout's; without gradients the default layout runs."""
+    torch.manual_seed(0)
+    encoder = AudioCNN((2, 60, 40)).double()
+    x = torch.randn(3, 2, 60, 40, dtype=torch.float64)
+
+    def outputs_and_gradients(channels_last: bool):
+        for conv in (encoder.conv1, encoder.conv2):
+            conv.channels_last_with_grad = channels_last
+        encoder.zero_grad()
+        y = encoder(x)
+        (y * torch.linspace(-1, 1, y.shape[1], dtype=y.dtype)).sum().backward()
+        return y.detach(), {n: p.grad.clone() for n, p in encoder.named_parameters()}
+
+    assert encoder.conv1.channels_last_with_grad and encoder.conv2.channels_last_with_grad
+    fast, fast_grads = outputs_and_gradients(True)
+    plain, plain_grads = outputs_and_gradients(False)
+    torch.testing.assert_close(fast, plain, rtol=1e-10, atol=1e-12)
+    for name, grad in plain_grads.items():
+        torch.testing.assert_close(fast_grads[name], grad, rtol=1e-10, atol=1e-12, msg=name)
+    encoder.conv1.channels_last_with_grad = True
+    image = encoder.image(x)
+    assert encoder.conv1(image).is_contiguous(memory_format=torch.channels_last)
+    with torch.no_grad():
+        assert encoder.conv1(image).is_contiguous()
