@@ -7,7 +7,8 @@ and fold 0, it times, as medians over ``--repeats`` runs after one warm-up:
 - one epoch of the training loader alone (batching and normalisation, no model);
 - each modality encoder's forward and backward on one training batch, then the whole training step
   (forward, cross-entropy, backward, Adam) in float32 and under bfloat16 autocast, with the tasks' fused
-  Adam against the per-parameter loop (and the Adam step alone, both ways);
+  Adam against the per-parameter loop (and the Adam step alone, both ways), and with the convolutions
+  that train channels-last in the default layout (the audio encoder and the step);
 - one pass over the validation objects (eval mode, no gradient);
 - the test predictions over interaction time (``eval.time_steps`` truncations, one pass each), against
   the truncations of a batch stacked into one pass;
@@ -134,6 +135,18 @@ def main(argv: list[str] | None = None) -> None:
     optimizer = task.configure_optimizers()  # fused Adam (mmnet.tasks.base.adam)
     loop = torch.optim.Adam(task.parameters(), lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay)
     step32 = median_seconds(lambda: _step(task, optimizer, batch, bf16=False), args.repeats)
+    # the peer of the convolutions that train channels-last (mmnet.models.encoders._SameConv2d)
+    channels_last = [m for m in task.modules() if getattr(m, "channels_last_with_grad", False)]
+    for m in channels_last:
+        m.channels_last_with_grad = False
+    default_layout = {
+        m: median_seconds(lambda e=task.model.encoders[m], x=batch[m]: e(x).sum().backward(), args.repeats)
+        for m in modalities
+        if any(c in channels_last for c in task.model.encoders[m].modules())
+    }
+    step_default_layout = median_seconds(lambda: _step(task, optimizer, batch, bf16=False), args.repeats)
+    for m in channels_last:
+        m.channels_last_with_grad = True
     step_loop = median_seconds(lambda: _step(task, loop, batch, bf16=False), args.repeats)
     step16 = median_seconds(lambda: _step(task, optimizer, batch, bf16=True), args.repeats)
     for p in task.parameters():
@@ -141,6 +154,10 @@ def main(argv: list[str] | None = None) -> None:
     adam_fused = median_seconds(optimizer.step, args.repeats)
     adam_loop = median_seconds(loop.step, args.repeats)
     rows.append(("training step, float32, fused Adam", step32, step32 * steps * epochs))
+    for name, seconds in default_layout.items():
+        rows.append((f"  {name} encoder forward+backward, default layout (peer)", seconds, None))
+    if default_layout:
+        rows.append(("  the step, every convolution in the default layout (peer)", step_default_layout, None))
     rows.append(("  the same with the per-parameter Adam loop (peer)", step_loop, None))
     rows.append(("  Adam step alone, fused", adam_fused, None))
     rows.append(("  Adam step alone, per-parameter loop (peer)", adam_loop, None))
@@ -193,6 +210,11 @@ def main(argv: list[str] | None = None) -> None:
         print(f"{name:<56} {each * 1e3:>10.1f} {fold_cell:>11} {share:>7}")
     print(f"bfloat16 / float32 training step: {step16 / step32:.2f}x")
     print(f"training step, Adam loop / fused: {step_loop / step32:.2f}x")
+    if default_layout:
+        print(
+            "training step, convolutions in the default layout / channels-last: "
+            f"{step_default_layout / step32:.2f}x"
+        )
     print(f"Adam step alone, loop / fused: {adam_loop / adam_fused:.2f}x")
     print(f"predictions over time, stacked / one pass per truncation: {stacked_s / predict_s:.2f}x")
     if fold_s:

@@ -14,6 +14,10 @@ probabilities, the report's behavior combination done one behavior at a time. St
 - ``oracle``: for each budget, the best fixed subset of behaviors found on the test examples themselves,
   an upper bound for fixed subsets and labelled as such.
 
+The probabilities are calibrated before they are multiplied (`CALIBRATIONS`): not at all, by a
+temperature per behavior fitted alone, or by temperatures fitted on the product of all behaviors, which
+counts behaviors that err together (the same object) once rather than as independent evidence.
+
 A stopping rule ends an adaptive exploration once the top posterior reaches a threshold, chosen on the
 validation objects. Everything is dataset-free: arrays in, curves out.
 """
@@ -25,7 +29,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import minimize_scalar
+from scipy.optimize import minimize, minimize_scalar
 
 from mmnet.report.combine import LOG_FLOOR
 
@@ -91,6 +95,51 @@ def fit_temperature(probs: np.ndarray, labels: np.ndarray) -> float:
         return float(-np.log(np.maximum(tempered[np.arange(len(labels)), labels], FLOOR)).mean())
 
     return float(np.exp(minimize_scalar(nll, bounds=(np.log(0.05), np.log(20.0)), method="bounded").x))
+
+
+def fit_pool_temperatures(probs: np.ndarray, labels: np.ndarray) -> np.ndarray:
+    """``[B]`` temperatures in [0.05, 20], fitted jointly: they minimise the negative log-likelihood of
+    ``labels`` under the normalised product of every behavior's ``probs ** (1 / T_b)`` (a logarithmic
+    opinion pool with weights ``1 / T_b``). Temperatures fitted one behavior at a time calibrate each
+    behavior alone and count behaviors whose errors coincide (the same object) as independent evidence;
+    these calibrate the product.
+
+    Args:
+        probs: ``[N, B, C]``; labels: ``[N]``.
+    """
+    log_p = np.log(np.maximum(probs, FLOOR))
+    rows = np.arange(len(labels))
+    own = log_p[rows, :, labels]  # [N, B]: each behavior's log-probability of the true class
+
+    def nll_and_gradient(weights: np.ndarray) -> tuple[float, np.ndarray]:
+        pooled = np.einsum("nbc,b->nc", log_p, weights)
+        log_z = np.logaddexp.reduce(pooled, axis=1)
+        posterior = np.exp(pooled - log_z[:, None])
+        nll = float((log_z - pooled[rows, labels]).mean())
+        gradient = (np.einsum("nc,nbc->nb", posterior, log_p) - own).mean(axis=0)
+        return nll, gradient
+
+    start = np.array([1.0 / fit_temperature(probs[:, b], labels) for b in range(probs.shape[1])])
+    bounds = [(1.0 / 20.0, 1.0 / 0.05)] * probs.shape[1]
+    fitted = minimize(nll_and_gradient, start, jac=True, bounds=bounds, method="L-BFGS-B")
+    return 1.0 / fitted.x
+
+
+CALIBRATIONS = ("none", "temperature", "pooled")
+"""How each behavior's probabilities are tempered before they are multiplied: not at all, by a temperature
+fitted on that behavior alone (`fit_temperature`), or by temperatures fitted on the product
+(`fit_pool_temperatures`)."""
+
+
+def calibration_temperatures(calibration: str, obs: Observations) -> np.ndarray:
+    """``[B]`` the temperatures of ``calibration`` (one of `CALIBRATIONS`) fitted on ``obs``."""
+    if calibration == "none":
+        return np.ones(len(obs.behaviors))
+    if calibration == "temperature":
+        return np.array([fit_temperature(obs.probs[:, b], obs.labels) for b in range(len(obs.behaviors))])
+    if calibration == "pooled":
+        return fit_pool_temperatures(obs.probs, obs.labels)
+    raise ValueError(f"calibration must be one of {CALIBRATIONS}, got {calibration!r}")
 
 
 def expected_entropy(posterior: np.ndarray, vectors: np.ndarray, vector_labels: np.ndarray) -> np.ndarray:

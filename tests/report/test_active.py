@@ -19,9 +19,11 @@ from mmnet.report.active import (
     entropy,
     expected_entropy,
     expected_entropy_channel,
+    fit_pool_temperatures,
     fit_temperature,
     fixed_order,
     greedy,
+    product_nll,
     random_orders,
     stop_at,
 )
@@ -161,6 +163,27 @@ def test_temperature_scaling_recovers_an_overconfident_models_temperature():
     assert fit_temperature(overconfident, labels) == pytest.approx(3.0, rel=0.1)
     assert fit_temperature(calibrated, labels) == pytest.approx(1.0, rel=0.1)
     assert entropy(np.full(4, 0.25)) == pytest.approx(np.log(4))
+
+
+def _gaussian_posteriors(rng, labels, c, behaviors):
+    """Exact posteriors of independent observations ``x_b ~ N(1.5 e_y, I)`` (uniform prior): each behavior
+    calibrated alone, and their product the exact posterior of all of them."""
+    x = 1.5 * np.eye(c)[labels][:, None, :] + rng.normal(size=(len(labels), behaviors, c))
+    return np.exp(1.5 * x) / np.exp(1.5 * x).sum(axis=-1, keepdims=True)
+
+
+def test_temperatures_fitted_on_the_product_count_a_repeated_behavior_once():
+    rng = np.random.default_rng(5)
+    labels = rng.integers(0, 5, 4000)
+    independent = _gaussian_posteriors(rng, labels, 5, 2)
+    np.testing.assert_allclose(fit_pool_temperatures(independent, labels), [1.0, 1.0], rtol=0.1)
+    repeated = np.repeat(independent[:, :1], 2, axis=1)  # the same evidence twice
+    alone = np.array([fit_temperature(repeated[:, b], labels) for b in range(2)])
+    pooled = fit_pool_temperatures(repeated, labels)
+    np.testing.assert_allclose(alone, [1.0, 1.0], rtol=0.1)
+    assert (1.0 / pooled).sum() == pytest.approx(1.0, rel=0.1)
+    obs = Observations(repeated, labels, ("a", "b"), np.ones(2))
+    assert product_nll(obs.tempered(pooled)) < product_nll(obs.tempered(alone)) - 0.05
 
 
 def test_observations_refuse_mismatched_shapes():

@@ -2,9 +2,10 @@
 
 For each model run on two or more behaviors, and each fold all of them ran: the test objects'
 executions are explored behavior by behavior with every strategy of `mmnet.report.active`, and the
-validation objects' executions (``val_predictions.pt``) give everything a strategy may learn: each
-behavior's temperature, whether calibrating helps at all (the validation log-loss of the product of all
-behaviors, calibrated or not), the observation models of the information gain, and the stopping
+validation objects' executions (``val_predictions.pt``) give everything a strategy may learn: how the
+behaviors' probabilities are calibrated before they are multiplied (`mmnet.report.active.CALIBRATIONS`,
+by the validation log-loss of the product of all behaviors, each half of the executions scored with
+temperatures fitted on the other), the observation models of the information gain, and the stopping
 threshold. Writes ``active_selection.{md,csv,png}``.
 """
 
@@ -22,12 +23,13 @@ from matplotlib.figure import Figure
 
 from mmnet import files
 from mmnet.report.active import (
+    CALIBRATIONS,
     OBSERVATION_MODELS,
     Exploration,
     Observations,
     best_subsets,
+    calibration_temperatures,
     choose_threshold,
-    fit_temperature,
     fixed_order,
     greedy,
     product_nll,
@@ -74,14 +76,37 @@ def _rows(obs: Observations, rows: np.ndarray) -> Observations:
     return Observations(obs.probs[rows], obs.labels[rows], obs.behaviors, obs.costs_s)
 
 
+def _halves(executions: np.ndarray) -> list[np.ndarray] | None:
+    """The validation examples split by the parity of their execution; None with one execution per
+    object (nothing to hold out)."""
+    halves = [np.flatnonzero(executions % 2 == 1), np.flatnonzero(executions % 2 == 0)]
+    return halves if all(len(h) for h in halves) else None
+
+
+def cross_fitted_nll(val: Observations, executions: np.ndarray, calibration: str) -> float:
+    """The validation log-loss of the product of all behaviors under ``calibration``, each half of the
+    executions tempered with temperatures fitted on the other half (in-sample without halves)."""
+    halves = _halves(executions)
+    if halves is None:
+        return product_nll(val.tempered(calibration_temperatures(calibration, val)))
+    losses = [
+        product_nll(
+            _rows(val, halves[k]).tempered(calibration_temperatures(calibration, _rows(val, halves[1 - k])))
+        )
+        * len(halves[k])
+        for k in (0, 1)
+    ]
+    return sum(losses) / len(executions)
+
+
 def cross_fitted(
     val: Observations, executions: np.ndarray, observation: str, per_second: bool
 ) -> Exploration:
     """The validation examples explored by greedy information gain with observation models they did not
     build: the executions split by parity, each half explored with the other half's model (with a single
     execution per object, in-sample)."""
-    halves = [np.flatnonzero(executions % 2 == 1), np.flatnonzero(executions % 2 == 0)]
-    if not all(len(h) for h in halves):  # one execution per object: nothing to hold out
+    halves = _halves(executions)
+    if halves is None:
         return greedy(val, val, per_second, observation)
     parts = [
         greedy(_rows(val, halves[1 - k]), _rows(val, halves[k]), per_second, observation) for k in (0, 1)
@@ -97,7 +122,7 @@ class FoldResult:
 
     fold: int
     behaviors: tuple[str, ...]
-    calibrated: bool
+    calibration: str
     observation: str
     explorations: dict[str, Exploration]
     random: list[Exploration]
@@ -106,15 +131,15 @@ class FoldResult:
 
 
 def explore_fold(runs: list[Run], fold: int, seed: int = 0) -> FoldResult:
-    """Every strategy on one fold; the temperatures, calibration choice, observation models and
-    stopping thresholds from its validation examples only."""
+    """Every strategy on one fold; the calibration, observation models and stopping thresholds from its
+    validation examples only."""
     (test, _), (val, executions) = observations(runs, fold, "test"), observations(runs, fold, "val")
     if test.behaviors != val.behaviors:
         raise ValueError(f"fold {fold}: test and validation examples cover different behaviors")
-    temperatures = np.array([fit_temperature(val.probs[:, b], val.labels) for b in range(len(val.behaviors))])
-    calibrated = product_nll(val.tempered(temperatures)) < product_nll(val)
-    if calibrated:
-        test, val = test.tempered(temperatures), val.tempered(temperatures)
+    losses = {c: cross_fitted_nll(val, executions, c) for c in CALIBRATIONS}
+    calibration = min(CALIBRATIONS, key=losses.get)  # ties: the first
+    temperatures = calibration_temperatures(calibration, val)
+    test, val = test.tempered(temperatures), val.tempered(temperatures)
     scores = {
         kind: float(cross_fitted(val, executions, kind, per_second=False).accuracy.mean())
         for kind in OBSERVATION_MODELS
@@ -141,7 +166,7 @@ def explore_fold(runs: list[Run], fold: int, seed: int = 0) -> FoldResult:
     return FoldResult(
         fold,
         test.behaviors,
-        bool(calibrated),
+        calibration,
         observation,
         explorations,
         random_orders(test, RANDOM_ORDERS, seed),
@@ -214,13 +239,13 @@ def _markdown(label: str, results: list[FoldResult], c: Curves) -> list[str]:
             cells.append(f"{c.accuracy[s][i]:.1f}{spread} ({c.seconds[s][i]:.1f})")
         above = "yes" if c.accuracy["greedy"][i] > c.accuracy["random"][i] else "no"
         lines.append(f"| {i + 1} | " + " | ".join(cells) + f" | {above if i < b - 1 else '(all)'} |")
-    calibrated = sum(r.calibrated for r in results)
     lines += [
         "",
-        f"Calibration (temperature per behavior, fitted on validation) chosen on {calibrated} of "
-        f"{len(results)} folds by the validation log-loss of the product of all behaviors. Observation",
-        f"model of the information gain, per fold: {', '.join(r.observation for r in results)} (chosen by",
-        "greedy accuracy on validation executions explored with the other executions' model).",
+        f"Calibration per fold: {', '.join(r.calibration for r in results)} (of none, a temperature per",
+        "behavior fitted alone, and temperatures fitted on the product; chosen by the validation log-loss",
+        "of the product of all behaviors, each half of the executions tempered as fitted on the other).",
+        f"Observation model of the information gain, per fold: {', '.join(r.observation for r in results)}",
+        "(chosen by greedy accuracy on validation executions explored with the other executions' model).",
         "",
         "Stopping rule: stop once the top posterior reaches the threshold chosen on the validation objects",
         "(the lowest within 1 point of the best threshold there, cross-fitted as above).",
