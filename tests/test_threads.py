@@ -63,7 +63,7 @@ def test_folds_train_at_once_on_a_cpu_one_per_core_and_one_at_a_time_elsewhere()
 def test_prediction_runs_numpy_blas_on_one_thread_and_gives_it_back():
     from threadpoolctl import threadpool_info, threadpool_limits
 
-    from mmnet.predict.threads import one_blas_thread
+    from mmnet.data.blas import one_blas_thread
 
     def blas_threads() -> list[int]:
         return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
@@ -75,3 +75,29 @@ def test_prediction_runs_numpy_blas_on_one_thread_and_gives_it_back():
         with one_blas_thread():
             assert blas_threads() == [1] * len(before)
         assert blas_threads() == before
+
+
+def test_features_are_the_same_whatever_the_callers_blas_threads():
+    """OpenBLAS's sums round by its thread count: the audio features are computed on one thread, so a
+    cache built in a sweep's worker (one BLAS thread) equals one built by ``make train`` (two)."""
+    import numpy as np
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from mmnet.config import ExplorationFeatures
+    from mmnet.data.bottles.features import bottle_mfcc, log_mel_patches
+    from mmnet.data.cy101.features import log_mel_delta
+
+    samples = np.random.default_rng(0).normal(scale=0.1, size=6 * 44100).astype(np.float32)
+    features = {
+        "log-mel and delta": lambda: log_mel_delta(samples, 44100, 305, ExplorationFeatures()),
+        "bottle MFCC": lambda: bottle_mfcc(samples, 44100),
+        "VGGish patches": lambda: log_mel_patches(samples, 44100),
+    }
+    with threadpool_limits(2, user_api="blas"):
+        if any(i["num_threads"] < 2 for i in threadpool_info() if i["user_api"] == "blas"):
+            pytest.skip("numpy's BLAS runs one thread at most here: nothing differs")
+        on_two = {name: f() for name, f in features.items()}
+    with threadpool_limits(1, user_api="blas"):
+        on_one = {name: f() for name, f in features.items()}
+    for name in features:
+        np.testing.assert_array_equal(on_two[name], on_one[name], err_msg=name)

@@ -11,13 +11,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from mmnet.data.blas import one_blas_thread
 from mmnet.data.cy101.behaviors import behavior as behavior_named
 from mmnet.data.cy101.inputs import Preprocessing, RawRecording, from_arrays, normalise, read_folder
 from mmnet.data.cy101.streaming import Timeline
 from mmnet.data.problems import DatasetError
 from mmnet.predict.prediction import Prediction
 from mmnet.predict.stream import Stream
-from mmnet.predict.threads import one_blas_thread
 from mmnet.tasks.categorize.task import CategorizeTask
 
 Recording = Path | str | RawRecording

@@ -32,11 +32,11 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
+from mmnet.data.blas import one_blas_thread
 from mmnet.data.cy101.behaviors import VIDEO_RATE_HZ
 from mmnet.data.cy101.inputs import RawRecording, normalise
 from mmnet.data.cy101.streaming import StreamingInputs, Timeline, kept_steps
 from mmnet.predict.prediction import Prediction
-from mmnet.predict.threads import one_blas_thread
 
 VISION = "vision"
 

@@ -32,6 +32,8 @@ from dataclasses import dataclass
 import librosa
 import numpy as np
 
+from mmnet.data.blas import on_one_blas_thread
+
 VGGISH_SAMPLE_RATE = 16000
 """Hz, VGGish's input rate."""
 VGGISH_WINDOW = 400
@@ -137,6 +139,7 @@ def frame_levels_db(
     return (10.0 * np.log10(np.maximum(power, 1e-20))).astype(np.float32)
 
 
+@on_one_blas_thread
 def bottle_mfcc(
     samples: np.ndarray, sample_rate: int, settings: BottleMFCCSettings = BottleMFCCSettings()
 ) -> np.ndarray:
@@ -193,6 +196,7 @@ def vggish_mel_matrix() -> np.ndarray:
     return weights
 
 
+@on_one_blas_thread
 def log_mel_patches(samples: np.ndarray, sample_rate: int) -> np.ndarray:
     """VGGish input patches of one clip, ``[P, 96, 64]`` float32 (frames x mel bands; 6 for 6 s).
 

@@ -22,6 +22,7 @@ from sklearn.model_selection import StratifiedKFold, cross_val_predict
 from sklearn.pipeline import make_pipeline
 from sklearn.preprocessing import StandardScaler
 
+from mmnet.data.blas import on_one_blas_thread
 from mmnet.data.bottles.layout import ACTIONS, BottleClip, find_clips, read_clip, validate
 from mmnet.data.medicines import content_fill
 
@@ -30,6 +31,7 @@ WINDOW_S, STEP_S = 0.030, 0.015
 FOLDS = 6
 
 
+@on_one_blas_thread
 def clip_features(samples: np.ndarray, rate_hz: int) -> np.ndarray:
     """Mean and standard deviation over time of 21 MFCCs: ``[N]`` samples -> ``[42]`` float32."""
     window, step = int(round(WINDOW_S * rate_hz)), int(round(STEP_S * rate_hz))

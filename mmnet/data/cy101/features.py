@@ -17,6 +17,7 @@ import cv2
 import librosa
 import numpy as np
 
+from mmnet.data.blas import on_one_blas_thread
 from mmnet.data.cy101.behaviors import VIDEO_RATE_HZ
 from mmnet.data.cy101.layout import Recording, read_audio, read_frame, read_torques
 
@@ -119,6 +120,7 @@ def video_from_images(images: np.ndarray, n_frames: int, settings: ExplorationFe
     return channels_first([resized(images[i], settings) for i in equally_spaced(len(images), n_frames)])
 
 
+@on_one_blas_thread
 def log_mel_delta(
     samples: np.ndarray, rate_hz: float, n_steps: int, settings: ExplorationFeatures
 ) -> np.ndarray:
