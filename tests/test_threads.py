@@ -84,14 +84,15 @@ def test_features_are_the_same_whatever_the_callers_blas_threads():
     from threadpoolctl import threadpool_info, threadpool_limits
 
     from mmnet.config import ExplorationFeatures
-    from mmnet.data.bottles.features import bottle_mfcc, log_mel_patches
+    from mmnet.data.bottles.features import bottle_mfcc
+    from mmnet.data.bottles.probe import clip_features
     from mmnet.data.cy101.features import log_mel_delta
 
     samples = np.random.default_rng(0).normal(scale=0.1, size=6 * 44100).astype(np.float32)
     features = {
         "log-mel and delta": lambda: log_mel_delta(samples, 44100, 305, ExplorationFeatures()),
         "bottle MFCC": lambda: bottle_mfcc(samples, 44100),
-        "VGGish patches": lambda: log_mel_patches(samples, 44100),
+        "probe MFCC statistics": lambda: clip_features(samples, 44100),
     }
     with threadpool_limits(2, user_api="blas"):
         if any(i["num_threads"] < 2 for i in threadpool_info() if i["user_api"] == "blas"):

@@ -7,6 +7,8 @@ Two reasons, both measured on this project's 2-core CPU:
   between one and two threads. A feature cache built inside a parallel sweep's worker (joblib limits its
   BLAS to one thread) and one built by ``make train`` (two) differed so, and the folds trained on them
   differed by up to 10 points of accuracy. Features computed on one thread are the same whoever calls.
+  Feature functions whose products round the same on any thread count (the VGGish patches and the HTK
+  MFCCs, float64 throughout: checked bit for bit) need no limit.
 - Speed. OpenBLAS threads spin for a while after each call before they sleep; right after a recording's
   preprocessing they took the cores from torch's threads, and a model call that takes 20 ms alone took
   50-120 ms.

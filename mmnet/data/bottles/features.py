@@ -196,7 +196,6 @@ def vggish_mel_matrix() -> np.ndarray:
     return weights
 
 
-@on_one_blas_thread
 def log_mel_patches(samples: np.ndarray, sample_rate: int) -> np.ndarray:
     """VGGish input patches of one clip, ``[P, 96, 64]`` float32 (frames x mel bands; 6 for 6 s).
 
