@@ -7,9 +7,12 @@ each addition every method is tested on the test objects of the categories seen 
 base (old) categories, on the added (new) ones, and overall. The methods:
 
 - ``naive``: fine-tune the network on the new category's training objects alone (the forgetting baseline);
-- ``ncm``: nearest class mean on the base network's fused embedding (each modality's encoder output
-  L2-normalised, concatenated, normalised again): a new category's mean comes from its training
-  objects, with no gradient step, so the old categories' means never change;
+- ``ncm``: nearest class mean on the base network's fused embedding (`fused_embedding`: each
+  modality's encoder output L2-normalised, concatenated, normalised again; ``centred`` first subtracts
+  each modality's mean over the base training rows, as SimpleShot's CL2N, Wang et al. 2019). Which of
+  the two (`EMBEDDINGS`) is chosen by nearest class mean's accuracy on the base categories' validation
+  objects. A new category's mean comes from its training objects, with no gradient step, so the old
+  categories' means never change;
 - ``icarl``: fine-tune on the new category plus a bounded memory of old examples (``memory`` in all,
   chosen by herding, Rebuffi et al. 2017), with distillation of the previous network's probabilities
   over the old categories (temperature ``distill_temperature``);
@@ -116,12 +119,25 @@ class IncrementalTask(CategorizeTask):
         return twin.train(self.training)
 
     @torch.no_grad()
-    def embed(self, batch: dict) -> torch.Tensor:
-        """``[B, D]`` the fused embedding: each modality's encoder output L2-normalised, concatenated in
-        the model's modality order, and normalised again."""
+    def encode(self, batch: dict) -> dict[str, torch.Tensor]:
+        """Each modality's encoder output ``[B, D_m]``, in the model's modality order."""
         parts = self.model.encode(batch)
-        fused = torch.cat([F.normalize(parts[m], dim=-1) for m in self.model.modalities if m in parts], -1)
-        return F.normalize(fused, dim=-1)
+        return {m: parts[m] for m in self.model.modalities if m in parts}
+
+
+EMBEDDINGS = ("normalised", "centred")
+"""The fused embeddings nearest class mean may use, in the order a tie is broken."""
+
+
+def fused_embedding(parts: dict[str, np.ndarray], centres: dict[str, np.ndarray] | None = None) -> np.ndarray:
+    """``[N, D]``: each modality's ``[N, D_m]`` encoder output, minus its ``centres[m]`` ``[D_m]`` when
+    given, L2-normalised, concatenated in ``parts``' order, and normalised again."""
+
+    def unit(x: np.ndarray) -> np.ndarray:
+        return x / np.maximum(np.linalg.norm(x, axis=1, keepdims=True), 1e-12)
+
+    shifted = [x - (0.0 if centres is None else centres[m]) for m, x in parts.items()]
+    return unit(np.concatenate([unit(x) for x in shifted], axis=1))
 
 
 def herding(embeddings: np.ndarray, m: int) -> np.ndarray:
@@ -174,6 +190,30 @@ class NearestClassMean:
         categories = sorted(self.means)
         scores = embeddings @ np.stack([self.means[c] for c in categories]).T
         return np.array(categories)[scores.argmax(axis=1)]
+
+
+def choose_embedding(
+    train: dict[int, dict[str, np.ndarray]], val: dict[int, dict[str, np.ndarray]]
+) -> tuple[str, dict[str, np.ndarray], dict[str, float]]:
+    """The `EMBEDDINGS` entry under which nearest class mean, with means from the ``train`` encoder
+    outputs (category -> modality -> ``[n, D_m]``), classifies the ``val`` ones best.
+
+    Returns the name, the centres it subtracts (the mean of every ``train`` row, each modality; empty for
+    ``normalised``) and each candidate's validation accuracy."""
+    categories = sorted(val)
+    modalities = list(train[categories[0]])
+    centres = {m: np.concatenate([train[c][m] for c in train]).mean(axis=0) for m in modalities}
+    truth = np.concatenate([np.full(len(next(iter(val[c].values()))), c) for c in categories])
+    accuracy = {}
+    for name in EMBEDDINGS:
+        shift = centres if name == "centred" else None
+        ncm = NearestClassMean()
+        for c, parts in train.items():
+            ncm.add(c, fused_embedding(parts, shift))
+        queries = np.concatenate([fused_embedding(val[c], shift) for c in categories])
+        accuracy[name] = float((ncm.predict(queries) == truth).mean())
+    best = max(EMBEDDINGS, key=accuracy.get)  # the first of equals
+    return best, centres if best == "centred" else {}, accuracy
 
 
 def split_categories(n_classes: int, base: int, seed: int) -> tuple[list[int], list[int]]:
@@ -230,7 +270,7 @@ class IncrementalJob(CategorizeJob):
         _, joint = fit_and_select(cfg, self._task(every.spec, options), every, fold_dir / "joint")
         if task is None or joint is None:
             return None
-        steps = self._steps(task, joint, every, datamodule, base, added, of, labels)
+        steps, embedding = self._steps(task, joint, every, datamodule, base, added, of, labels)
         metrics = {
             "fold": index,
             "classes": classes,
@@ -238,6 +278,7 @@ class IncrementalJob(CategorizeJob):
             "added": [classes[c] for c in added],
             "memory": int(settings.memory),
             "steps": steps,
+            "ncm_embedding": embedding,
             "test_objects": list(fold.test_groups),
         }
         write_json(fold_dir / "incremental.json", metrics)
@@ -249,8 +290,9 @@ class IncrementalJob(CategorizeJob):
         )
         return metrics
 
-    def _steps(self, base_task, joint, every, datamodule, base, added, rows, labels) -> dict[str, list[dict]]:
-        """Each method's accuracies (old, new, overall) after the base and after each addition.
+    def _steps(self, base_task, joint, every, datamodule, base, added, rows, labels) -> tuple[dict, dict]:
+        """Each method's accuracies (old, new, overall) after the base and after each addition, and
+        nearest class mean's embedding (``name``, and ``val_accuracy`` of each candidate).
 
         ``joint`` is the network trained on every category; ``every``'s statistics (of all the training
         rows) normalise its inputs. The others' inputs are normalised with the base training rows'
@@ -262,12 +304,23 @@ class IncrementalJob(CategorizeJob):
 
         train_of = {c: rows["train"][labels[rows["train"]] == c] for c in [*base, *added]}
         naive, icarl = base_task.clone(), base_task.clone()
+        encoded = {c: _encode(base_task, loader(train_of[c])) for c in base}
+        validation = {c: _encode(base_task, loader(rows["val"][labels[rows["val"]] == c])) for c in base}
+        embedding, centres, val_accuracy = choose_embedding(encoded, validation)
+        log.info(
+            "nearest class mean on the %s embedding (base validation accuracy: %s)",
+            embedding,
+            ", ".join(f"{name} {100 * a:.1f}%" for name, a in val_accuracy.items()),
+        )
+
+        def embed(task: IncrementalTask, rows_: np.ndarray) -> np.ndarray:
+            return fused_embedding(_encode(task, loader(rows_)), centres or None)
+
         ncm = NearestClassMean()
         memory = ExemplarMemory(int(settings.memory))
         for c in base:
-            embeddings = _embed(base_task, loader(train_of[c]))
-            ncm.add(c, embeddings)
-            memory.add(c, train_of[c], embeddings)
+            ncm.add(c, fused_embedding(encoded[c], centres or None))
+            memory.add(c, train_of[c], fused_embedding(encoded[c]))
         steps = {m: [] for m in METHODS}
         seen = list(base)
         for step in range(len(added) + 1):
@@ -276,18 +329,18 @@ class IncrementalJob(CategorizeJob):
                 seen.append(c)
                 naive.see(c)
                 self._fine_tune(naive, loader(train_of[c], True))
-                ncm.add(c, _embed(base_task, loader(train_of[c])))
+                ncm.add(c, embed(base_task, train_of[c]))
                 teacher = icarl.clone()
                 icarl.see(c)
                 icarl.teach(teacher)
                 self._fine_tune(icarl, loader(np.union1d(train_of[c], memory.rows()), True))
                 icarl.teach(None)
-                memory.add(c, train_of[c], _embed(icarl, loader(train_of[c])))
+                memory.add(c, train_of[c], fused_embedding(_encode(icarl, loader(train_of[c]))))
             test = rows["test"][np.isin(labels[rows["test"]], seen)]
             truth = labels[test]
             predicted = {
                 "naive": _classify(naive, loader(test)),
-                "ncm": ncm.predict(_embed(base_task, loader(test))),
+                "ncm": ncm.predict(embed(base_task, test)),
                 "icarl": _classify(icarl, loader(test)),
                 "joint": _classify(joint, self._loader(every, test, False), seen),
             }
@@ -302,7 +355,7 @@ class IncrementalJob(CategorizeJob):
                         "overall": float(right.mean()),
                     }
                 )
-        return steps
+        return steps, {"name": embedding, "val_accuracy": val_accuracy}
 
     def results(self, per_fold: list[dict]) -> dict:
         """Each method's old, new and overall accuracy per step, mean and std over folds, and the gap
@@ -367,9 +420,11 @@ class IncrementalJob(CategorizeJob):
 
 
 @torch.no_grad()
-def _embed(task: IncrementalTask, loader: DataLoader) -> np.ndarray:
+def _encode(task: IncrementalTask, loader: DataLoader) -> dict[str, np.ndarray]:
+    """Each modality's encoder outputs ``[N, D_m]`` over ``loader``'s examples, in order."""
     task.eval()
-    return torch.cat([task.embed(batch) for batch in loader]).numpy()
+    batches = [task.encode(batch) for batch in loader]
+    return {m: torch.cat([b[m] for b in batches]).numpy() for m in batches[0]}
 
 
 @torch.no_grad()

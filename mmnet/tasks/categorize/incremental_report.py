@@ -27,6 +27,24 @@ def _cell(mean, std) -> str:
     return "-" if mean is None else f"{100 * mean:.1f} ± {100 * std:.1f}"
 
 
+def _embeddings(folds: list[dict]) -> str:
+    """Which embedding nearest class mean used on each fold, with its candidates' validation accuracy."""
+    chosen = [
+        f"fold {f['fold']}: {e['name']} ("
+        + ", ".join(f"{n} {100 * a:.1f}%" for n, a in e["val_accuracy"].items())
+        + ")"
+        for f in folds
+        if (e := f.get("ncm_embedding"))
+    ]
+    if not chosen:
+        return ""
+    return (
+        "Nearest class mean's embedding, chosen on the base categories' validation objects: "
+        + "; ".join(chosen)
+        + "."
+    )
+
+
 def _figure(name: str, results: dict) -> Figure:
     fig = Figure(figsize=(12, 3.8))
     axes = fig.subplots(1, 3, sharey=True)
@@ -77,6 +95,8 @@ def incremental_report(root: Path, out: Path) -> tuple[dict[str, Path], str]:
             "",
             f"Best incremental method: {LABELS[results['best_incremental']]}, "
             f"{100 * results['gap_to_joint']:.1f} points below joint training after the last addition.",
+            "",
+            _embeddings(results["folds"]),
             "",
         ]
         png = f"incremental_{results['behavior']}_{results['model']}.png"

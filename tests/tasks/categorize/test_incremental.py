@@ -14,11 +14,14 @@ from omegaconf import OmegaConf
 from mmnet.evaluate import evaluate
 from mmnet.run import train
 from mmnet.tasks.categorize.incremental import (
+    EMBEDDINGS,
     MASKED,
     METHODS,
     ExemplarMemory,
     IncrementalTask,
     NearestClassMean,
+    choose_embedding,
+    fused_embedding,
     herding,
     split_categories,
 )
@@ -71,6 +74,35 @@ def test_nearest_class_mean_adds_a_category_without_changing_the_old_ones():
     assert (after[moved] == 4).all() and moved.any() and not moved.all()
 
 
+def test_the_fused_embedding_normalises_each_modality_then_the_whole():
+    rng = np.random.default_rng(2)
+    parts = {"vision": rng.normal(size=(5, 3)) * 100.0, "audio": rng.normal(size=(5, 4))}
+    fused = fused_embedding(parts)
+    assert fused.shape == (5, 7)
+    np.testing.assert_allclose(np.linalg.norm(fused, axis=1), 1.0)
+    np.testing.assert_allclose(np.linalg.norm(fused[:, :3], axis=1), np.sqrt(0.5))  # equal shares
+    centres = {"vision": parts["vision"][0], "audio": np.zeros(4)}
+    np.testing.assert_allclose(fused_embedding(parts, centres)[1:, 3:], fused[1:, 3:])
+    assert np.allclose(fused_embedding(parts, centres)[0, :3], 0.0)
+
+
+def test_the_embedding_is_chosen_on_validation_and_centring_tells_apart_categories_on_one_ray():
+    rng = np.random.default_rng(3)
+    ray = np.ones(6) / np.sqrt(6)  # two categories whose outputs differ only in strength along one ray
+
+    def draw(c, n):
+        return {"haptic": (10.0 + 10.0 * c) * ray + rng.normal(size=(n, 6))}
+
+    train = {c: draw(c, 30) for c in range(2)}
+    chosen, centres, accuracy = choose_embedding(train, {c: draw(c, 30) for c in range(2)})
+    assert chosen == "centred" and accuracy["centred"] > 0.95 and accuracy["normalised"] < 0.8
+    everything = np.concatenate([t["haptic"] for t in train.values()])
+    np.testing.assert_allclose(centres["haptic"], everything.mean(axis=0))
+    clean = {c: {"haptic": np.eye(6)[c] + 0.1 * rng.normal(size=(10, 6))} for c in range(4)}
+    chosen, centres, accuracy = choose_embedding(clean, clean)
+    assert chosen == "normalised" and centres == {} and accuracy["normalised"] == 1.0  # a tie keeps the first
+
+
 def test_the_rehearsal_memory_never_exceeds_its_bound():
     rng = np.random.default_rng(1)
     memory = ExemplarMemory(10)
@@ -117,6 +149,8 @@ def test_the_job_reports_every_method_after_each_addition(tiny_root, tmp_path):
         assert [s["categories"] for s in steps] == [2, 3]
         assert steps[0]["new"] is None and steps[1]["new"] is not None
         assert all(0 <= s["overall"] <= 1 for s in steps)
+    assert fold["ncm_embedding"]["name"] in EMBEDDINGS
+    assert set(fold["ncm_embedding"]["val_accuracy"]) == set(EMBEDDINGS)
     assert (tmp_path / "run" / "fold0" / "base" / "checkpoints" / "best.ckpt").is_file()
     assert (tmp_path / "run" / "fold0" / "joint" / "checkpoints" / "best.ckpt").is_file()
     assert results["best_incremental"] in ("naive", "ncm", "icarl")
@@ -124,3 +158,4 @@ def test_the_job_reports_every_method_after_each_addition(tiny_root, tmp_path):
     assert {"incremental.md", "incremental.csv", "incremental_hold_fusion.png"} <= set(written)
     table = (tmp_path / "run" / "report" / "incremental.md").read_text()
     assert "naive fine-tuning: old / new / all" in table and "points below joint training" in table
+    assert "chosen on the base categories' validation objects: fold 0: " in table
