@@ -20,6 +20,7 @@ from mmnet.data.problems import DatasetError
 from mmnet.predict import Predictor, combine, load_task
 from mmnet.run import train
 from tests.configs import compose_train
+from tests.processes import run_script
 from tests.test_train_entry import SMALL_MODEL, _tiny_overrides
 
 REPO = Path(__file__).resolve().parents[1]
@@ -102,8 +103,12 @@ def test_behaviors_combine_by_the_product_of_probabilities(runs, tiny_root):
     assert both.behaviors == ("hold", "tap")
 
 
-def _predict_cli(*args: str) -> subprocess.CompletedProcess:
+def _predict_cli(*args: str, fresh_interpreter: bool = False) -> subprocess.CompletedProcess:
+    """``python predict.py *args``: forked from `tests.processes`' server, or (``fresh_interpreter``) as a
+    new interpreter, which shows the command also starts from nothing."""
     env = os.environ | {"OMP_NUM_THREADS": "1"}
+    if not fresh_interpreter:
+        return run_script(REPO / "predict.py", *args, cwd=REPO, env=env)
     return subprocess.run(
         [sys.executable, str(REPO / "predict.py"), *args], cwd=REPO, env=env, capture_output=True, text=True
     )
@@ -113,7 +118,11 @@ def test_the_command_prints_a_table_or_json_and_combines_behaviors(runs, tiny_ro
     execution = next(p for p in sorted((tiny_root / "rc_data").glob("*/trial_1/exec_1")))
     expected = combine([Predictor.load(runs[b]).predict(execution / b) for b in ("hold", "tap")])
     done = _predict_cli(
-        f"checkpoint=[{runs['hold']},{runs['tap']}]", f"recording={execution}", "top_k=2", "--json"
+        f"checkpoint=[{runs['hold']},{runs['tap']}]",
+        f"recording={execution}",
+        "top_k=2",
+        "--json",
+        fresh_interpreter=True,
     )
     assert done.returncode == 0, done.stderr
     out = json.loads(done.stdout)

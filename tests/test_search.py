@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import json
 import sqlite3
-import subprocess
-import sys
 from pathlib import Path
 
 import optuna
@@ -16,6 +14,7 @@ from optuna.trial import TrialState
 
 from hydra_plugins.mmnet_sweepers.resuming_optuna import resume_study
 from mmnet.run import objective
+from tests.processes import run_script
 from tests.test_train_entry import SMALL_MODEL, _tiny_overrides
 
 TRAIN = Path(__file__).resolve().parents[1] / "train.py"
@@ -53,9 +52,7 @@ def _search(tiny_root, tmp_path, n_trials: int) -> str:
         f"hydra.sweeper.n_trials={n_trials}",
         f"hydra.sweep.dir={tmp_path / 'search'}",
     ]
-    done = subprocess.run(
-        [sys.executable, str(TRAIN), "-m", *overrides], capture_output=True, text=True, cwd=tmp_path
-    )
+    done = run_script(TRAIN, "-m", *overrides, cwd=tmp_path)
     assert done.returncode == 0, done.stderr[-3000:]
     return done.stdout + done.stderr
 

@@ -6,8 +6,6 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import librosa
@@ -22,6 +20,7 @@ from mmnet.predict import Predictor, predict_from_config
 from mmnet.predict.stream import replay
 from mmnet.run import train
 from tests.configs import compose_train
+from tests.processes import run_script
 from tests.test_train_entry import SMALL_MODEL, _tiny_overrides
 
 REPO = Path(__file__).resolve().parents[1]
@@ -173,13 +172,7 @@ def test_the_command_replays_a_recording_and_ends_with_the_whole_prediction(run,
     folder = recording[0]
     env = os.environ | {"OMP_NUM_THREADS": "1"}
     args = [f"checkpoint={run}", f"recording={folder}", "stream=true", "realtime=false", "known_length=true"]
-    done = subprocess.run(
-        [sys.executable, str(REPO / "predict.py"), *args, "--json"],
-        cwd=REPO,
-        env=env,
-        capture_output=True,
-        text=True,
-    )
+    done = run_script(REPO / "predict.py", *args, "--json", cwd=REPO, env=env)
     assert done.returncode == 0, done.stderr
     out = json.loads(done.stdout)
     fractions = [u["fraction"] for u in out["updates"]]
@@ -189,13 +182,7 @@ def test_the_command_replays_a_recording_and_ends_with_the_whole_prediction(run,
     expected = Predictor.load(run).predict(folder)
     got = np.array([out["final"]["probabilities"][c] for c in expected.classes])
     np.testing.assert_allclose(got, expected.probabilities, atol=1e-6, rtol=0)
-    table = subprocess.run(
-        [sys.executable, str(REPO / "predict.py"), *args, "update_s=0.2"],
-        cwd=REPO,
-        env=env,
-        capture_output=True,
-        text=True,
-    )
+    table = run_script(REPO / "predict.py", *args, "update_s=0.2", cwd=REPO, env=env)
     assert table.returncode == 0, table.stderr
     assert "% seen" in table.stdout and "update latency: p50" in table.stdout
     two = OmegaConf.create({"checkpoint": [str(run), str(run)], "recording": str(folder), "stream": True})

@@ -16,6 +16,7 @@ import mmnet.config  # noqa: F401
 from mmnet.run import train
 from tests.configs import CONF, compose_train
 from tests.data.cy101.fixtures import TINY
+from tests.processes import run_script
 
 
 def _tiny_overrides(root, cache):
@@ -141,13 +142,9 @@ def test_every_behavior_config_matches_the_behavior_table():
 
 
 def test_help_lists_the_groups():
-    out = subprocess.run(
-        [sys.executable, "train.py", "--help"],
-        cwd=CONF.parent,
-        capture_output=True,
-        text=True,
-        check=True,
-    ).stdout
+    done = run_script(CONF.parent / "train.py", "--help", cwd=CONF.parent)
+    assert done.returncode == 0, done.stderr
+    out = done.stdout
     for group in ("behavior:", "data:", "cv:", "task:"):
         assert group in out
     # the choices of data: and model: are their YAMLs only; the schemas are stored outside the groups
@@ -206,18 +203,15 @@ def test_ddp_on_cpu_with_two_processes(tiny_root, tmp_path):
 def test_bad_input_ends_with_its_message_not_a_traceback(tmp_path):
     (tmp_path / "notes").mkdir()
     command = [
-        sys.executable,
-        "train.py",
+        CONF.parent / "train.py",
         "data=cy101",
         f"data.root={tmp_path}",
         f"hydra.run.dir={tmp_path / 'r'}",
     ]
     env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
-    done = subprocess.run(command, cwd=CONF.parent, capture_output=True, text=True, env=env)
+    done = run_script(*command, cwd=CONF.parent, env=env)
     assert done.returncode == 1
     assert f"Error: {tmp_path}: not a CY101 root" in done.stderr
     assert "Traceback" not in done.stderr
-    full = subprocess.run(
-        command, cwd=CONF.parent, capture_output=True, text=True, env=env | {"HYDRA_FULL_ERROR": "1"}
-    )
+    full = run_script(*command, cwd=CONF.parent, env=env | {"HYDRA_FULL_ERROR": "1"})
     assert full.returncode == 1 and "Traceback" in full.stderr

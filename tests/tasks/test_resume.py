@@ -1,93 +1,93 @@
 """A killed run, rerun with the same command, writes exactly what an uninterrupted run writes.
 
-Each run is a separate process (as a user's would be), killed with SIGKILL at one point: in the middle of a
-training epoch, between two epochs, between the first epoch's ``best.ckpt`` and its ``last.ckpt`` (a
-fresh restart beside a stale best), while testing the selected checkpoint, between two folds. Its folds
-train at once in forked processes (the default on a CPU of two cores or more), which die with it. The rerun
-must then give ``results.json``, every ``metrics.json`` and every ``predictions.pt`` identical to an
-uninterrupted run's: same batches, same dropout draws, same checkpoint selection.
+Each run is a separate process (as a user's would be; forked from a server that has imported mmnet,
+`tests.processes`), killed with SIGKILL at one point: in the middle of a training epoch, between two
+epochs, between the first epoch's ``best.ckpt`` and its ``last.ckpt`` (a fresh restart beside a stale
+best), while testing the selected checkpoint, between two folds. Its folds train at once in forked
+processes (the default on a CPU of two cores or more), which die with it. The rerun must then give
+``results.json``, every ``metrics.json`` and every ``predictions.pt`` identical to an uninterrupted
+run's: same batches, same dropout draws, same checkpoint selection.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 import torch
 
+from tests.processes import call_in_fresh_process
 from tests.test_train_entry import SMALL_MODEL, _tiny_overrides
 
 REPO = Path(__file__).resolve().parents[2]
 
-RUN = """
-import os, signal, sys
-import lightning
-import mmnet.tasks.trainer as trainer_module
-import mmnet.tasks.categorize.job as job
-from mmnet.run import train
-from tests.configs import compose_train
 
-point, run_dir, overrides = sys.argv[1], sys.argv[2], sys.argv[3:]
-RUN_PID = os.getpid()
+def _killing_run(point: str, run_dir: str, overrides: list[str]) -> None:
+    """``train`` with a ``SIGKILL`` of the whole run at ``point`` ("none": never), in a process of its own."""
+    import signal
 
-def kill():  # the whole run, as a user's kill would: folds training at once in forked processes die with it
-    os.kill(RUN_PID, signal.SIGKILL)
-    os.kill(os.getpid(), signal.SIGKILL)
+    import lightning
 
-class Kill(lightning.Callback):
-    def on_train_batch_start(self, trainer, module, batch, batch_idx):
-        if point == "mid-epoch" and trainer.current_epoch == 1 and batch_idx == 1:
+    import mmnet.tasks.categorize.job as job
+    import mmnet.tasks.trainer as trainer_module
+    from mmnet.run import train
+    from tests.configs import compose_train
+
+    run_pid = os.getpid()
+
+    def kill():  # the whole run, as a user's kill would: folds training at once in forked processes die too
+        os.kill(run_pid, signal.SIGKILL)
+        os.kill(os.getpid(), signal.SIGKILL)
+
+    class Kill(lightning.Callback):
+        def on_train_batch_start(self, trainer, module, batch, batch_idx):
+            if point == "mid-epoch" and trainer.current_epoch == 1 and batch_idx == 1:
+                kill()
+
+        def on_train_epoch_start(self, trainer, module):
+            if point == "between-epochs" and trainer.current_epoch == 2:
+                kill()
+
+    make_trainer = trainer_module.make_trainer
+
+    def killing_trainer(*args, **kwargs):
+        trainer = make_trainer(*args, **kwargs)
+        trainer.callbacks.insert(0, Kill())
+        return trainer
+
+    predict, run_fold = job._predict, job.CategorizeJob.run_fold
+
+    def killing_predict(task, datamodule, fractions, split="test"):
+        if point == "testing" and split == "test" and datamodule.fold.index == 1:
             kill()
+        return predict(task, datamodule, fractions, split)
 
-    def on_train_epoch_start(self, trainer, module):
-        if point == "between-epochs" and trainer.current_epoch == 2:
+    def killing_run_fold(self, index, fold_dir):
+        if point == "between-folds" and index == 1:
             kill()
+        return run_fold(self, index, fold_dir)
 
-make_trainer = trainer_module.make_trainer
-def killing_trainer(*args, **kwargs):
-    trainer = make_trainer(*args, **kwargs)
-    trainer.callbacks.insert(0, Kill())
-    return trainer
-trainer_module.make_trainer = killing_trainer
+    save_checkpoint = trainer_module.AtomicCheckpointIO.save_checkpoint
 
-predict, run_fold = job._predict, job.CategorizeJob.run_fold
-def killing_predict(task, datamodule, fractions, split="test"):
-    if point == "testing" and split == "test" and datamodule.fold.index == 1:
-        kill()
-    return predict(task, datamodule, fractions, split)
-def killing_run_fold(self, index, fold_dir):
-    if point == "between-folds" and index == 1:
-        kill()
-    return run_fold(self, index, fold_dir)
-job._predict, job.CategorizeJob.run_fold = killing_predict, killing_run_fold
+    def killing_save(self, checkpoint, path, storage_options=None):
+        if point == "between-checkpoints" and str(path).endswith("last.ckpt") and checkpoint["epoch"] == 0:
+            kill()  # best.ckpt of the first epoch is written, last.ckpt is not
+        return save_checkpoint(self, checkpoint, path, storage_options)
 
-save_checkpoint = trainer_module.AtomicCheckpointIO.save_checkpoint
-def killing_save(self, checkpoint, path, storage_options=None):
-    if point == "between-checkpoints" and str(path).endswith("last.ckpt") and checkpoint["epoch"] == 0:
-        kill()  # best.ckpt of the first epoch is written, last.ckpt is not
-    return save_checkpoint(self, checkpoint, path, storage_options)
-trainer_module.AtomicCheckpointIO.save_checkpoint = killing_save
+    trainer_module.make_trainer = killing_trainer
+    job._predict, job.CategorizeJob.run_fold = killing_predict, killing_run_fold
+    trainer_module.AtomicCheckpointIO.save_checkpoint = killing_save
+    train(compose_train(overrides), run_dir)
 
-train(compose_train(overrides), run_dir)
-"""
 
 POINTS = ("mid-epoch", "between-epochs", "between-checkpoints", "testing", "between-folds")
 
 
 def _run(point: str, run_dir: Path, overrides: list[str]) -> int:
-    env = os.environ | {"OMP_NUM_THREADS": "1", "PYTHONPATH": str(REPO)}
-    done = subprocess.run(
-        [sys.executable, "-c", RUN, point, str(run_dir), *overrides],
-        cwd=REPO,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    env = os.environ | {"OMP_NUM_THREADS": "1"}
+    done = call_in_fresh_process(_killing_run, point, str(run_dir), overrides, cwd=REPO, env=env)
     assert done.returncode in (0, -9), done.stderr[-3000:]
     return done.returncode
 
