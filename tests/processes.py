@@ -10,8 +10,10 @@ is copied in the middle of holding a lock). The script runs as ``__main__`` with
 working directory, environment and standard streams, and exits as the interpreter would.
 
 What a fork cannot show is a command that fails to start in a clean interpreter; each entry point keeps
-at least one test that starts it with ``subprocess`` for that (``tests/test_train_entry.py``,
-``tests/test_export.py``, ``tests/report/test_report.py``).
+at least one test that starts it as a new one: ``train.py`` the second process of the DDP test (which
+Lightning starts as ``python train.py ...``, `tests.test_train_entry`), ``predict.py``
+(`tests.test_predict`), ``evaluate.py`` (`tests.report.test_report`) and ``export.py``
+(`tests.test_export`).
 """
 
 from __future__ import annotations

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
-import sys
 
 import pytest
 import torch
@@ -187,14 +185,10 @@ def test_ddp_on_cpu_with_two_processes(tiny_root, tmp_path):
         "trainer.accelerator=cpu",
         f"hydra.run.dir={tmp_path / 'run'}",
     ]
-    subprocess.run(
-        [sys.executable, "train.py", *overrides],
-        cwd=CONF.parent,
-        check=True,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    # the first process forks from `tests.processes`' server; Lightning starts the second as a new
+    # interpreter, ``python train.py ...``, which also shows that train.py starts from nothing
+    done = run_script(CONF.parent / "train.py", *overrides, cwd=CONF.parent)
+    assert done.returncode == 0, done.stderr[-3000:]
     results = json.loads((tmp_path / "run" / "results.json").read_text())
     assert [f["fold"] for f in results["folds"]] == [0]
     assert (tmp_path / "run" / "train_ddp_process_1.log").is_file()  # the second process ran

@@ -116,7 +116,7 @@ def test_training_overfits_a_handful_of_scenes(scenes_root, tmp_path):
     )
     optimizer = torch.optim.Adam(model.parameters(), 3e-3)
     right = [r[:n] for r, n in zip(batch["right"], batch["n_right"].tolist(), strict=True)]
-    for _ in range(150):
+    for _ in range(100):  # every expression hit from step 60 on, 0.98 at 50 (2026-12-18)
         loss = grounding_loss(
             model(batch["images"], batch["tokens"], batch["lengths"], batch["scene"]), right, model.anchors
         )
