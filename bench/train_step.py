@@ -10,8 +10,9 @@ and fold 0, it times, as medians over ``--repeats`` runs after one warm-up:
   Adam against the per-parameter loop (and the Adam step alone, both ways), and with the convolutions
   that train channels-last in the default layout (the audio encoder and the step);
 - one pass over the validation objects (eval mode, no gradient);
-- the test predictions over interaction time (``eval.time_steps`` truncations, one pass each), against
-  the truncations of a batch stacked into one pass;
+- the test predictions over interaction time (``eval.time_steps`` truncations, one pass each, the
+  vision TT-GRU's frames encoded once for every cut), against the truncations of a batch stacked into
+  one pass and against one pass per truncation through the whole vision encoder;
 - writing one checkpoint;
 
 then one real fold (`mmnet.tasks.trainer.fit_and_select` and the test predictions, into a temporary
@@ -42,7 +43,7 @@ import mmnet.config  # noqa: F401  (registers the schemas)
 from mmnet.data.cy101.datamodule import ExplorationDataModule
 from mmnet.data.cy101.prepare import fold_features, load_features
 from mmnet.tasks.categorize.job import CategorizeJob
-from mmnet.tasks.categorize.task import CategorizeTask
+from mmnet.tasks.categorize.task import CategorizeTask, truncate
 from mmnet.tasks.folds import model_options
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
@@ -184,10 +185,18 @@ def main(argv: list[str] | None = None) -> None:
         for b in test_loader:
             task.probabilities(b, fractions, max_rows=len(fractions) * len(b["label"]))
 
+    def predict_unshared() -> None:  # the peer: each cut's frames through the whole vision encoder
+        with torch.no_grad():
+            for b in test_loader:
+                for f in fractions:
+                    task(truncate(b, f)).softmax(dim=-1)
+
     predict_s = median_seconds(predict, max(1, args.repeats // 5))
     stacked_s = median_seconds(predict_stacked, max(1, args.repeats // 5))
+    unshared_s = median_seconds(predict_unshared, max(1, args.repeats // 5))
     rows.append((f"test predictions over time, {len(fractions)} truncations", predict_s, predict_s))
     rows.append(("  the same, the truncations stacked in one pass (peer)", stacked_s, None))
+    rows.append(("  the same, no vision prefix shared among the cuts (peer)", unshared_s, None))
     with tempfile.TemporaryDirectory() as tmp:
         save_s = median_seconds(lambda: torch.save(task.state_dict(), Path(tmp) / "x.ckpt"), args.repeats)
     rows.append(("checkpoint write", save_s, save_s * 2 * epochs))
@@ -217,6 +226,7 @@ def main(argv: list[str] | None = None) -> None:
         )
     print(f"Adam step alone, loop / fused: {adam_loop / adam_fused:.2f}x")
     print(f"predictions over time, stacked / one pass per truncation: {stacked_s / predict_s:.2f}x")
+    print(f"predictions over time, no shared vision prefix / shared: {unshared_s / predict_s:.2f}x")
     if fold_s:
         accounted = sum(p for _, _, p in rows if p is not None)
         print(f"one real fold (fit, select, test, predictions): {fold_s:.1f} s")

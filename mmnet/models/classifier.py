@@ -41,9 +41,13 @@ class MultimodalClassifier(nn.Module):
         self.modalities = list(encoders)
 
     def encode(
-        self, batch: Mapping[str, torch.Tensor], modalities: Sequence[str] | None = None
+        self,
+        batch: Mapping[str, torch.Tensor],
+        modalities: Sequence[str] | None = None,
+        features: Mapping[str, torch.Tensor] | None = None,
     ) -> dict[str, torch.Tensor]:
-        """Features ``{m: [B, D_m]}`` of the requested modalities (default: all) that ``batch`` holds.
+        """Features ``{m: [B, D_m]}`` of the requested modalities (default: all) that ``batch`` holds;
+        those in ``features`` (computed already) are taken from there instead of their encoders.
 
         Raises:
             ValueError: for a modality without an encoder, or a batch holding none of the requested ones.
@@ -55,13 +59,15 @@ class MultimodalClassifier(nn.Module):
         use = [m for m in names if m in batch]
         if not use:
             raise ValueError(f"the batch has none of the modalities {names} (it has {sorted(batch)})")
-        return {m: self.encoders[m](batch[m]) for m in use}
+        given = features or {}
+        return {m: given[m] if m in given else self.encoders[m](batch[m]) for m in use}
 
     def forward(
         self,
         batch: Mapping[str, torch.Tensor],
         modalities: Sequence[str] | None = None,
         present: Present | None = None,
+        features: Mapping[str, torch.Tensor] | None = None,
     ) -> torch.Tensor:
         """Logits ``[B, n_classes]``; requested modalities absent from ``batch`` count as missing.
 
@@ -69,8 +75,9 @@ class MultimodalClassifier(nn.Module):
             batch: the datamodule's dict (extra keys such as ``label`` are ignored).
             modalities: use only these (e.g. one removed for an ablation); default all.
             present: per-modality masks passed to the fusion (see :mod:`~mmnet.models.fusion`).
+            features: encoder outputs computed already (`encode`).
         """
-        return self.fusion(self.encode(batch, modalities), present)
+        return self.fusion(self.encode(batch, modalities, features), present)
 
 
 def _shape(spec: Spec, modality: str, ndim: int, layout: str) -> list[int]:

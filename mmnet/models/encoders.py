@@ -91,12 +91,20 @@ class TTGRU(nn.Module):
 
     def sequence(self, x: torch.Tensor) -> torch.Tensor:
         """Args: x: ``[B, T, M]``, ``T >= 1``. Returns: ``[B, T, H]``, the state after each frame."""
+        return self.sequence_from_gates(self._input_gates(x))
+
+    def _input_gates(self, x: torch.Tensor) -> torch.Tensor:
+        """The input map (with dropout) of every frame of ``x`` ``[B, T, M]``: ``[B, T, 3H]``."""
         if x.ndim != 3 or x.shape[1] < 1 or x.shape[2] != self.in_features:
             raise ValueError(f"TTGRU expects inputs [B, T >= 1, {self.in_features}], got {list(x.shape)}")
-        gates_x = self.dropout(self.input_map(x))
-        h = x.new_zeros(x.shape[0], self.hidden_size)
+        return self.dropout(self.input_map(x))
+
+    def sequence_from_gates(self, gates_x: torch.Tensor) -> torch.Tensor:
+        """Args: gates_x: ``[B, T, 3H]``, the input map of each frame. Returns: ``[B, T, H]``, the state
+        after each frame, from zeros."""
+        h = gates_x.new_zeros(gates_x.shape[0], self.hidden_size)
         states = []
-        for t in range(x.shape[1]):
+        for t in range(gates_x.shape[1]):
             h = self.step(gates_x[:, t], h)
             states.append(h)
         return torch.stack(states, dim=1)
@@ -115,6 +123,28 @@ class TTGRU(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Args: x: ``[B, T, M]``. Returns: ``[B, H]``, the state after the last frame."""
         return self.sequence(x)[:, -1]
+
+    def truncated(self, x: torch.Tensor, keeps: Sequence[int]) -> torch.Tensor:
+        """``forward`` of ``x`` ``[B, T, M]`` cut after each ``k`` of ``keeps`` (``1 <= k <= T``), its frames
+        from ``k`` on replaced by the last kept one, ``x[:, k - 1]``: ``[len(keeps), B, H]``.
+
+        The input map runs once over the ``T`` frames, and the first ``k`` states are those of the whole
+        sequence, so only the repeated frame's ``T - k`` steps are run for each ``k``: the same states as
+        ``forward`` of each cut input, up to float rounding (the anytime estimates of
+        `mmnet.tasks.categorize.task.CategorizeTask.probabilities`)."""
+        gates_x = self._input_gates(x)
+        steps = x.shape[1]
+        bad = [k for k in keeps if not 1 <= int(k) <= steps]
+        if bad:
+            raise ValueError(f"keeps must lie in [1, {steps}] (the frames of x), got {bad}")
+        states = self.sequence_from_gates(gates_x)
+        cut = []
+        for k in keeps:
+            h, last = states[:, k - 1], gates_x[:, k - 1]
+            for _ in range(steps - k):
+                h = self.step(last, h)
+            cut.append(h)
+        return torch.stack(cut)
 
 
 class VisionTTGRU(nn.Module):
@@ -190,6 +220,12 @@ class VisionTTGRU(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Args: x: uint8 ``[B, T, 3, H, W]``. Returns: ``[B, H_hidden]``."""
         return self.gru(self.frames(x))
+
+    def truncated(self, x: torch.Tensor, keeps: Sequence[int]) -> torch.Tensor:
+        """Args: x: uint8 ``[B, T, 3, H, W]``; keeps: frames kept, each in ``[1, T]``. Returns:
+        ``[len(keeps), B, H_hidden]``, `forward` of ``x`` with the frames after each ``k`` replaced by the
+        ``k``-th (`TTGRU.truncated`: one input map for every ``k``)."""
+        return self.gru.truncated(self.frames(x), keeps)
 
 
 def _pool(size: tuple[int, int], kernel: tuple[int, int], stride: tuple[int, int]):

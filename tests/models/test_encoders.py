@@ -93,6 +93,24 @@ def test_ttgru_dropout_acts_in_training_only():
         torch.testing.assert_close(gru(x), _reference_states(gru, x)[:, -1], rtol=0, atol=1e-10)
 
 
+def test_ttgru_truncated_gives_forward_of_every_cut_input():
+    gru = _small_gru().eval()
+    x = torch.randn(3, 7, 24, dtype=torch.float64, generator=torch.Generator().manual_seed(1))
+    keeps = [1, 2, 4, 7, 4]
+    expected = []
+    for k in keeps:  # frames from k on replaced by the last kept one, as the anytime truncation does
+        cut = torch.cat([x[:, :k], x[:, k - 1 : k].expand(-1, 7 - k, -1)], dim=1)
+        expected.append(gru(cut))
+    got = gru.truncated(x, keeps)
+    assert got.shape == (len(keeps), 3, gru.hidden_size)
+    torch.testing.assert_close(got, torch.stack(expected), atol=1e-12, rtol=0)
+    assert not torch.allclose(got[0], got[3])  # the cuts differ
+    with pytest.raises(ValueError, match=r"keeps must lie in \[1, 7\]"):
+        gru.truncated(x, [0, 3])
+    with pytest.raises(ValueError, match=r"keeps must lie in \[1, 7\]"):
+        gru.truncated(x, [8])
+
+
 def test_ttgru_rejects_a_wrong_input_width():
     with pytest.raises(ValueError, match=r"\[B, T >= 1, 24\]"):
         TTGRU(**SMALL)(torch.randn(2, 3, 25))

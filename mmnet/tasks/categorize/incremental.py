@@ -96,8 +96,8 @@ class IncrementalTask(CategorizeTask):
         """Distil ``teacher`` (frozen, eval mode) while training; None stops."""
         self._teacher = [] if teacher is None else [teacher.eval().requires_grad_(False)]
 
-    def forward(self, batch: dict, modalities=None) -> torch.Tensor:
-        return masked(super().forward(batch, modalities), self.seen)
+    def forward(self, batch: dict, modalities=None, features=None) -> torch.Tensor:
+        return masked(super().forward(batch, modalities, features), self.seen)
 
     def evaluate(self, batch: dict, stage: str):
         logits = self(batch)
