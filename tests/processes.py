@@ -43,8 +43,9 @@ _CONTEXT = multiprocessing.get_context("forkserver")
 _CONTEXT.set_forkserver_preload(PRELOAD)
 
 
-def _child(function: Callable, args: tuple, cwd: str | None, env: dict | None, out: str, err: str) -> None:
-    """In the forked process: standard streams to ``out`` and ``err``, then ``function(*args)``."""
+def _child(function: Callable, args: tuple, cwd: str | None, env: dict, out: str, err: str) -> None:
+    """In the forked process: standard streams to ``out`` and ``err``, ``cwd`` and ``env``, then
+    ``function(*args)``."""
     for fd, path in ((1, out), (2, err)):
         handle = os.open(path, os.O_WRONLY | os.O_TRUNC)
         os.dup2(handle, fd)
@@ -53,13 +54,12 @@ def _child(function: Callable, args: tuple, cwd: str | None, env: dict | None, o
     sys.stderr = open(2, "w", encoding="utf-8", errors="backslashreplace", buffering=1, closefd=False)  # noqa: SIM115
     if cwd is not None:
         os.chdir(cwd)
-    if env is not None:
-        os.environ.clear()
-        os.environ.update(env)
-        if "OMP_NUM_THREADS" in env:  # read by the OpenMP runtime once, when the server imported torch
-            import torch
+    os.environ.clear()
+    os.environ.update(env)
+    if "OMP_NUM_THREADS" in env:  # read by the OpenMP runtime once, when the server imported torch
+        import torch
 
-            torch.set_num_threads(int(env["OMP_NUM_THREADS"]))
+        torch.set_num_threads(int(env["OMP_NUM_THREADS"]))
     function(*args)
 
 
@@ -72,7 +72,8 @@ def call_in_fresh_process(
 ) -> subprocess.CompletedProcess:
     """``function(*args)`` (picklable: a module-level function) in a forked process.
 
-    ``env``, when given, replaces the environment, as ``subprocess.run``'s does. Returns what
+    The process gets ``env``, or this process's environment as it is now, as ``subprocess.run`` gives
+    it (not the server's, which is the environment of the moment it started). Returns what
     ``subprocess.run(..., capture_output=True, text=True)`` would: the exit code (0 on return, a
     ``SystemExit``'s code, 1 for an uncaught exception, whose traceback is on stderr, ``-9`` after a
     ``SIGKILL``), stdout and stderr.
@@ -90,7 +91,7 @@ def call_in_fresh_process(
                 function,
                 args,
                 None if cwd is None else str(cwd),
-                None if env is None else dict(env),
+                dict(os.environ if env is None else env),
                 str(out),
                 str(err),
             ),
