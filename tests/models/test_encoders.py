@@ -157,6 +157,13 @@ def test_vision_ttgru_normalises_and_flattens_channels_last():
     expected = (pixels.transpose(0, 1, 3, 4, 2) - np.array(mean)) / np.array(std)  # [B, T, H, W, 3]
     got = encoder.frames(x).double().numpy()
     np.testing.assert_allclose(got, expected.reshape(2, 3, 60), rtol=1e-5, atol=1e-5)
+    # bit for bit the float32 arithmetic of normalising channels-first, then reordering
+    first = (
+        x.float()
+        .mul_((1.0 / (255.0 * encoder.std))[:, None, None])
+        .sub_((encoder.mean / encoder.std)[:, None, None])
+    )
+    assert torch.equal(encoder.frames(x), first.permute(0, 1, 3, 4, 2).reshape(2, 3, 60))
 
 
 @pytest.mark.parametrize(
