@@ -26,22 +26,25 @@ NO_MMNET = """
 import json, sys
 sys.modules["mmnet"] = None  # importing mmnet now fails: the file must load without it
 import numpy as np
-path, fmt, inputs = sys.argv[1], sys.argv[2], np.load(sys.argv[3])
-arrays = [inputs[k] for k in inputs.files]
+path, fmt, pairs = sys.argv[1], sys.argv[2], sys.argv[3:]  # inputs.npz, probabilities.npy, ...
 if fmt == "onnx":
     import onnxruntime
     session = onnxruntime.InferenceSession(path)
     names = [i.name for i in session.get_inputs()]
-    probs = session.run(None, dict(zip(names, arrays)))[0]
     meta = json.loads(session.get_modelmeta().custom_metadata_map["mmnet"])
+    def run(arrays):
+        return session.run(None, dict(zip(names, arrays)))[0]
 else:
     import torch
     extra = {"mmnet.json": ""}
     model = torch.jit.load(path, _extra_files=extra)
-    with torch.no_grad():
-        probs = model(*[torch.from_numpy(a) for a in arrays]).numpy()
     meta = json.loads(extra["mmnet.json"])
-np.save(sys.argv[4], probs)
+    def run(arrays):
+        with torch.no_grad():
+            return model(*[torch.from_numpy(a) for a in arrays]).numpy()
+for inputs, out in zip(pairs[::2], pairs[1::2]):
+    loaded = np.load(inputs)
+    np.save(out, run([loaded[k] for k in loaded.files]))
 print(json.dumps(meta["classes"]))
 """
 
@@ -66,28 +69,25 @@ def test_the_exported_model_gives_the_checkpoints_probabilities_without_mmnet(
 ):
     path = export(checkpoint, fmt, tmp_path / f"model.{fmt}")
     predictor = Predictor.from_checkpoint(checkpoint)
-    for n in (1, 3):  # the batch size is free
+    sizes, expected, files = (1, 3), {}, []  # the batch size is free
+    for n in sizes:
         raw = _raw_batch(predictor, tiny_root, n)
-        expected = predictor.probabilities(raw, predictor.modalities)
-        np.savez(tmp_path / "inputs.npz", **raw)
-        done = subprocess.run(
-            [
-                sys.executable,
-                "-c",
-                NO_MMNET,
-                str(path),
-                fmt,
-                str(tmp_path / "inputs.npz"),
-                str(tmp_path / "p.npy"),
-            ],
-            capture_output=True,
-            text=True,
-            env=os.environ | {"OMP_NUM_THREADS": "1"},
-            cwd=tmp_path,
-        )
-        assert done.returncode == 0, done.stderr[-2000:]
-        np.testing.assert_allclose(np.load(tmp_path / "p.npy"), expected, atol=1e-4, rtol=0)
-        assert json.loads(done.stdout) == list(predictor.classes)
+        expected[n] = predictor.probabilities(raw, predictor.modalities)
+        np.savez(tmp_path / f"inputs{n}.npz", **raw)
+        files += [str(tmp_path / f"inputs{n}.npz"), str(tmp_path / f"p{n}.npy")]
+    done = subprocess.run(  # a new interpreter, which has never imported mmnet
+        [sys.executable, "-c", NO_MMNET, str(path), fmt, *files],
+        capture_output=True,
+        text=True,
+        env=os.environ | {"OMP_NUM_THREADS": "1"},
+        cwd=tmp_path,
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    for n in sizes:
+        probabilities = np.load(tmp_path / f"p{n}.npy")
+        assert probabilities.shape == expected[n].shape == (n, len(predictor.classes))
+        np.testing.assert_allclose(probabilities, expected[n], atol=1e-4, rtol=0)
+    assert json.loads(done.stdout) == list(predictor.classes)
 
 
 def test_onnx_in_process_and_a_bad_format(checkpoint, tiny_root, tmp_path):
