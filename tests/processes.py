@@ -81,6 +81,7 @@ def call_in_fresh_process(
     Raises:
         subprocess.TimeoutExpired: the process ran past ``timeout`` seconds (it is killed).
     """
+    name = getattr(function, "__name__", str(function))
     with tempfile.TemporaryDirectory(prefix="mmnet-process-") as folder:
         out, err = Path(folder, "stdout"), Path(folder, "stderr")
         out.touch()
@@ -101,9 +102,9 @@ def call_in_fresh_process(
         if process.is_alive():
             process.kill()
             process.join()
-            raise subprocess.TimeoutExpired(getattr(function, "__name__", str(function)), timeout)
+            raise subprocess.TimeoutExpired(name, timeout)
         return subprocess.CompletedProcess(
-            [getattr(function, "__name__", str(function)), *map(str, args)],
+            [name, *map(str, args)],
             process.exitcode,
             out.read_text(errors="backslashreplace"),
             err.read_text(errors="backslashreplace"),

@@ -46,8 +46,8 @@ class MultimodalClassifier(nn.Module):
         modalities: Sequence[str] | None = None,
         features: Mapping[str, torch.Tensor] | None = None,
     ) -> dict[str, torch.Tensor]:
-        """Features ``{m: [B, D_m]}`` of the requested modalities (default: all) that ``batch`` holds;
-        those in ``features`` (computed already) are taken from there instead of their encoders.
+        """Features ``{m: [B, D_m]}`` of the requested modalities (default: all) that ``batch`` or
+        ``features`` (encoder outputs computed already, used as they are) holds.
 
         Raises:
             ValueError: for a modality without an encoder, or a batch holding none of the requested ones.
@@ -56,10 +56,10 @@ class MultimodalClassifier(nn.Module):
         unknown = [m for m in names if m not in self.encoders]
         if unknown:
             raise ValueError(f"no encoder for modalities {unknown}; this model has {self.modalities}")
-        use = [m for m in names if m in batch]
+        given = features or {}
+        use = [m for m in names if m in batch or m in given]
         if not use:
             raise ValueError(f"the batch has none of the modalities {names} (it has {sorted(batch)})")
-        given = features or {}
         return {m: given[m] if m in given else self.encoders[m](batch[m]) for m in use}
 
     def forward(

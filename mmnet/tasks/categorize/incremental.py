@@ -194,11 +194,11 @@ class NearestClassMean:
 
 def choose_embedding(
     train: dict[int, dict[str, np.ndarray]], val: dict[int, dict[str, np.ndarray]]
-) -> tuple[str, dict[str, np.ndarray], dict[str, float]]:
+) -> tuple[str, dict[str, np.ndarray] | None, dict[str, float]]:
     """The `EMBEDDINGS` entry under which nearest class mean, with means from the ``train`` encoder
     outputs (category -> modality -> ``[n, D_m]``), classifies the ``val`` ones best.
 
-    Returns the name, the centres it subtracts (the mean of every ``train`` row, each modality; empty for
+    Returns the name, the centres it subtracts (the mean of every ``train`` row, each modality; None for
     ``normalised``) and each candidate's validation accuracy."""
     categories = sorted(val)
     modalities = list(train[categories[0]])
@@ -213,7 +213,7 @@ def choose_embedding(
         queries = np.concatenate([fused_embedding(val[c], shift) for c in categories])
         accuracy[name] = float((ncm.predict(queries) == truth).mean())
     best = max(EMBEDDINGS, key=accuracy.get)  # the first of equals
-    return best, centres if best == "centred" else {}, accuracy
+    return best, centres if best == "centred" else None, accuracy
 
 
 def split_categories(n_classes: int, base: int, seed: int) -> tuple[list[int], list[int]]:
@@ -314,12 +314,12 @@ class IncrementalJob(CategorizeJob):
         )
 
         def embed(task: IncrementalTask, rows_: np.ndarray) -> np.ndarray:
-            return fused_embedding(_encode(task, loader(rows_)), centres or None)
+            return fused_embedding(_encode(task, loader(rows_)), centres)
 
         ncm = NearestClassMean()
         memory = ExemplarMemory(int(settings.memory))
         for c in base:
-            ncm.add(c, fused_embedding(encoded[c], centres or None))
+            ncm.add(c, fused_embedding(encoded[c], centres))
             memory.add(c, train_of[c], fused_embedding(encoded[c]))
         steps = {m: [] for m in METHODS}
         seen = list(base)

@@ -118,28 +118,47 @@ class CategorizeTask(BaseTask):
         """Class probabilities ``[B, len(fractions), n_classes]`` with inputs truncated to each fraction.
 
         ``max_rows`` None: one pass per fraction, the fastest on this project's 2-core CPU (stacking the
-        ten truncations of a batch of 5 took 1.5x as long, `bench/train_step.py`), in which an encoder
-        with a ``truncated(x, keeps)`` method (the vision TT-GRU: the frames' input map and the states of
-        the kept frames are shared by every cut) encodes every fraction's cut at once. An int stacks the
+        ten truncations of a batch of 5 took 1.5x as long, `bench/train_step.py`), in which the vision
+        TT-GRU encodes every fraction's cut at once (the frames' input map and the states of the kept
+        frames are shared by every cut). An int stacks the
         truncated copies, ``B * len(fractions)`` rows fraction by fraction, into passes of at most
         ``max_rows`` rows (at least one fraction's ``B``), which a GPU runs faster. Either way the same
         probabilities up to float rounding (eval mode: every row is computed alone).
         """
         was_training = self.training
         self.eval()
+        if max_rows is None:
+            probs = self._one_pass_per_fraction(batch, fractions, modalities)
+        else:
+            probs = self._stacked_passes(batch, fractions, modalities, max_rows)
+        self.train(was_training)
+        return probs.transpose(0, 1)
+
+    def _one_pass_per_fraction(
+        self, batch: dict, fractions: Sequence[float], modalities: Sequence[str] | None
+    ) -> torch.Tensor:
+        """``[len(fractions), B, n_classes]``; the vision TT-GRU encodes every fraction's cut at once
+        (`VisionTTGRU.truncated`, which repeats the last kept frame as `truncate` does)."""
+        used = self.model.modalities if modalities is None else modalities
+        shared = {}
+        if "vision" in used and "vision" in batch and "vision" in self.model.encoders:
+            length = batch["vision"].shape[1]
+            keeps = [kept_steps(f, length) for f in fractions]
+            shared["vision"] = self.model.encoders["vision"].truncated(batch["vision"], keeps)
+        rest = {m: v for m, v in batch.items() if m not in shared}
+        probs = []
+        for k, f in enumerate(fractions):
+            logits = self(truncate(rest, f), modalities, {m: v[k] for m, v in shared.items()})
+            probs.append(F.softmax(logits, dim=-1))
+        return torch.stack(probs)
+
+    def _stacked_passes(
+        self, batch: dict, fractions: Sequence[float], modalities: Sequence[str] | None, max_rows: int
+    ) -> torch.Tensor:
+        """``[len(fractions), B, n_classes]``, the truncated copies stacked into passes of at most
+        ``max_rows`` rows (at least one fraction's ``B``)."""
         streams = [m for m in MODALITIES if m in batch]
         rows = len(batch[streams[0]])
-        if max_rows is None:
-            shared = self._truncated_features(batch, fractions, modalities)
-            probs = []
-            for k, f in enumerate(fractions):
-                cut = truncate({m: v for m, v in batch.items() if m not in shared}, f)
-                logits = self(
-                    cut | {m: batch[m] for m in shared}, modalities, {m: v[k] for m, v in shared.items()}
-                )
-                probs.append(F.softmax(logits, dim=-1)[None])
-            self.train(was_training)
-            return torch.cat(probs).transpose(0, 1)
         per_chunk = max(1, max_rows // max(rows, 1))
         probs = []
         for start in range(0, len(fractions), per_chunk):
@@ -147,20 +166,4 @@ class CategorizeTask(BaseTask):
             stacked = {m: torch.cat([c[m] for c in chunk]) for m in streams}
             logits = self(stacked, modalities)
             probs.append(F.softmax(logits, dim=-1).unflatten(0, (len(chunk), rows)))
-        self.train(was_training)
-        return torch.cat(probs).transpose(0, 1)
-
-    def _truncated_features(
-        self, batch: dict, fractions: Sequence[float], modalities: Sequence[str] | None
-    ) -> dict[str, torch.Tensor]:
-        """``{"vision": [len(fractions), B, D]}``: the vision encoder's outputs on `truncate`'s cuts of the
-        frames, when it has a ``truncated(x, keeps)`` method, which repeats the last kept frame as
-        `truncate` does (the TT-GRU); else ``{}``."""
-        used = self.model.modalities if modalities is None else modalities
-        if "vision" not in used or "vision" not in batch or "vision" not in self.model.encoders:
-            return {}
-        encoder = self.model.encoders["vision"]
-        if not hasattr(encoder, "truncated"):
-            return {}
-        length = batch["vision"].shape[1]
-        return {"vision": encoder.truncated(batch["vision"], [kept_steps(f, length) for f in fractions])}
+        return torch.cat(probs)

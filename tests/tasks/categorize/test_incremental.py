@@ -100,7 +100,9 @@ def test_the_embedding_is_chosen_on_validation_and_centring_tells_apart_categori
     np.testing.assert_allclose(centres["haptic"], everything.mean(axis=0))
     clean = {c: {"haptic": np.eye(6)[c] + 0.1 * rng.normal(size=(10, 6))} for c in range(4)}
     chosen, centres, accuracy = choose_embedding(clean, clean)
-    assert chosen == "normalised" and centres == {} and accuracy["normalised"] == 1.0  # a tie keeps the first
+    assert (
+        chosen == "normalised" and centres is None and accuracy["normalised"] == 1.0
+    )  # a tie keeps the first
 
 
 def test_the_rehearsal_memory_never_exceeds_its_bound():

@@ -46,6 +46,20 @@ def test_one_stacked_pass_gives_one_pass_per_truncation(fusion_batch):
     assert not torch.allclose(one_by_one[:, 0], one_by_one[:, -1])  # the truncations differ
 
 
+def test_one_pass_per_truncation_runs_the_vision_encoder_once_for_every_cut(fusion_batch):
+    task, batch = fusion_batch
+    vision = task.model.encoders["vision"]
+    whole, cuts = [], []
+    forward, truncated = vision.forward, vision.truncated
+    vision.forward = lambda x: whole.append(x) or forward(x)
+    vision.truncated = lambda x, keeps: cuts.append(keeps) or truncated(x, keeps)
+    try:
+        task.probabilities(batch, FRACTIONS)
+    finally:
+        del vision.forward, vision.truncated
+    assert not whole and len(cuts) == 1 and len(cuts[0]) == len(FRACTIONS)
+
+
 def test_bfloat16_autocast_keeps_the_float32_predictions(fusion_batch):
     """Tolerance: bfloat16 keeps 8 bits of mantissa, a relative error of 2**-8 per operation; over the
     network's few layers the probabilities of this fixed batch move by at most 0.01, and no prediction
