@@ -5,8 +5,10 @@ and fold 0, it times, as medians over ``--repeats`` runs after one warm-up:
 
 - loading the feature cache and building the fold's datamodule (normalisers fitted on training rows);
 - one epoch of the training loader alone (batching and normalisation, no model);
+- the whole training step (forward, cross-entropy, backward, Adam) with glibc's default allocator (the
+  peer), before freed memory is kept for reuse as in a run (`mmnet.tasks.allocator`);
 - each modality encoder's forward and backward on one training batch, then the whole training step
-  (forward, cross-entropy, backward, Adam) in float32 and under bfloat16 autocast, with the tasks' fused
+  in float32 and under bfloat16 autocast, with the tasks' fused
   Adam against the per-parameter loop (and the Adam step alone, both ways), and with the convolutions
   that train channels-last in the default layout (the audio encoder and the step);
 - one pass over the validation objects (eval mode, no gradient);
@@ -42,6 +44,7 @@ from hydra import compose, initialize_config_dir
 import mmnet.config  # noqa: F401  (registers the schemas)
 from mmnet.data.cy101.datamodule import ExplorationDataModule
 from mmnet.data.cy101.prepare import fold_features, load_features
+from mmnet.tasks.allocator import reuse_freed_memory
 from mmnet.tasks.categorize.job import CategorizeJob
 from mmnet.tasks.categorize.task import CategorizeTask, truncate
 from mmnet.tasks.folds import model_options
@@ -124,6 +127,10 @@ def main(argv: list[str] | None = None) -> None:
     batch = next(iter(train_loader))
     task = _task(cfg, datamodule, modalities)
     task.train()
+    optimizer = task.configure_optimizers()  # fused Adam (mmnet.tasks.base.adam)
+    step_default_allocator = median_seconds(lambda: _step(task, optimizer, batch, bf16=False), args.repeats)
+    if not reuse_freed_memory():
+        print("note: no glibc mallopt here; every figure below is with the default allocator")
     for m in modalities:
         encoder = task.model.encoders[m]
         rows.append(
@@ -133,7 +140,6 @@ def main(argv: list[str] | None = None) -> None:
                 None,
             )
         )
-    optimizer = task.configure_optimizers()  # fused Adam (mmnet.tasks.base.adam)
     loop = torch.optim.Adam(task.parameters(), lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay)
     step32 = median_seconds(lambda: _step(task, optimizer, batch, bf16=False), args.repeats)
     # the peer of the convolutions that train channels-last (mmnet.models.encoders._SameConv2d)
@@ -155,6 +161,7 @@ def main(argv: list[str] | None = None) -> None:
     adam_fused = median_seconds(optimizer.step, args.repeats)
     adam_loop = median_seconds(loop.step, args.repeats)
     rows.append(("training step, float32, fused Adam", step32, step32 * steps * epochs))
+    rows.append(("  the same with glibc's default allocator (peer)", step_default_allocator, None))
     for name, seconds in default_layout.items():
         rows.append((f"  {name} encoder forward+backward, default layout (peer)", seconds, None))
     if default_layout:

@@ -18,6 +18,7 @@ from hydra.types import RunMode
 from omegaconf import DictConfig
 
 from mmnet.data.problems import DatasetError
+from mmnet.tasks.allocator import reuse_freed_memory
 from mmnet.tasks.categorize.incremental import IncrementalJob
 from mmnet.tasks.categorize.job import CategorizeJob
 from mmnet.tasks.contents.job import ContentsJob
@@ -73,8 +74,9 @@ def configure_threads(threads: int | None, jobs: int | None = None, cores: int |
 def train(cfg: DictConfig, output_dir: Path | str | None = None) -> dict:
     """Run the configured task's folds, write ``results.json``; returns the results (``{}`` when the model
     has nothing to train on the data, or on the non-zero ranks of a distributed run). Torch's threads
-    are set first (:func:`configure_threads` from ``cfg.threads``); :func:`fold_workers` folds train at
-    once, each in a process of one thread.
+    are set first (:func:`configure_threads` from ``cfg.threads``), and freed memory is kept for reuse
+    (`mmnet.tasks.allocator.reuse_freed_memory`); :func:`fold_workers` folds train at once, each in a
+    process of one thread.
 
     Raises:
         ValueError: for an unknown ``task.name``.
@@ -82,6 +84,7 @@ def train(cfg: DictConfig, output_dir: Path | str | None = None) -> dict:
     if cfg.task.name not in JOBS:
         raise ValueError(f"task.name={cfg.task.name!r}: expected one of {sorted(JOBS)}")
     configure_threads(cfg.get("threads"), parallel_jobs())
+    reuse_freed_memory()
     workers = fold_workers(cfg, parallel_jobs() or 1)
     run_dir = Path(output_dir) if output_dir is not None else Path(cfg.output_dir)
     return cross_validate(JOBS[cfg.task.name](cfg), run_dir, workers=workers)

@@ -10,10 +10,15 @@ pytest_plugins = [
 
 
 def pytest_configure(config):
-    """Under pytest-xdist (``make test``), each worker gets an equal share of the cores as torch threads,
-    and so do the processes its tests start (through ``OMP_NUM_THREADS``): workers whose threads
-    outnumber the cores would stall each other."""
+    """Freed memory is kept for reuse, as in a training run (`mmnet.tasks.allocator`). Under pytest-xdist
+    (``make test``), each worker gets an equal share of the cores as torch threads, and so do the
+    processes its tests start (through ``OMP_NUM_THREADS``): workers whose threads outnumber the cores
+    would stall each other."""
     import os
+
+    from mmnet.tasks.allocator import reuse_freed_memory
+
+    reuse_freed_memory()
 
     workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "0"))
     if workers > 1:
