@@ -10,7 +10,8 @@ and fold 0, it times, as medians over ``--repeats`` runs after one warm-up:
 - each modality encoder's forward and backward on one training batch, then the whole training step
   in float32 and under bfloat16 autocast, with the tasks' fused
   Adam against the per-parameter loop (and the Adam step alone, both ways), and with the convolutions
-  that train channels-last in the default layout (the audio encoder and the step);
+  that train by FFT or channels-last computed directly in the default layout (the audio encoder and
+  the step);
 - one pass over the validation objects (eval mode, no gradient);
 - the test predictions over interaction time (``eval.time_steps`` truncations, one pass each, the
   vision TT-GRU's frames encoded once for every cut), against the truncations of a batch stacked into
@@ -142,18 +143,18 @@ def main(argv: list[str] | None = None) -> None:
         )
     loop = torch.optim.Adam(task.parameters(), lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay)
     step32 = median_seconds(lambda: _step(task, optimizer, batch, bf16=False), args.repeats)
-    # the peer of the convolutions that train channels-last (mmnet.models.encoders._SameConv2d)
-    channels_last = [m for m in task.modules() if getattr(m, "channels_last_with_grad", False)]
-    for m in channels_last:
-        m.channels_last_with_grad = False
+    # the peer of the convolutions that train by FFT or channels-last (mmnet.models.encoders._SameConv2d)
+    faster = {m: m.with_grad for m in task.modules() if getattr(m, "with_grad", "direct") != "direct"}
+    for m in faster:
+        m.with_grad = "direct"
     default_layout = {
         m: median_seconds(lambda e=task.model.encoders[m], x=batch[m]: e(x).sum().backward(), args.repeats)
         for m in modalities
-        if any(c in channels_last for c in task.model.encoders[m].modules())
+        if any(c in faster for c in task.model.encoders[m].modules())
     }
     step_default_layout = median_seconds(lambda: _step(task, optimizer, batch, bf16=False), args.repeats)
-    for m in channels_last:
-        m.channels_last_with_grad = True
+    for m, way in faster.items():
+        m.with_grad = way
     step_loop = median_seconds(lambda: _step(task, loop, batch, bf16=False), args.repeats)
     step16 = median_seconds(lambda: _step(task, optimizer, batch, bf16=True), args.repeats)
     for p in task.parameters():
@@ -163,9 +164,9 @@ def main(argv: list[str] | None = None) -> None:
     rows.append(("training step, float32, fused Adam", step32, step32 * steps * epochs))
     rows.append(("  the same with glibc's default allocator (peer)", step_default_allocator, None))
     for name, seconds in default_layout.items():
-        rows.append((f"  {name} encoder forward+backward, default layout (peer)", seconds, None))
+        rows.append((f"  {name} encoder forward+backward, direct NCHW convolutions (peer)", seconds, None))
     if default_layout:
-        rows.append(("  the step, every convolution in the default layout (peer)", step_default_layout, None))
+        rows.append(("  the step, every convolution direct NCHW (peer)", step_default_layout, None))
     rows.append(("  the same with the per-parameter Adam loop (peer)", step_loop, None))
     rows.append(("  Adam step alone, fused", adam_fused, None))
     rows.append(("  Adam step alone, per-parameter loop (peer)", adam_loop, None))
@@ -225,10 +226,14 @@ def main(argv: list[str] | None = None) -> None:
         fold_cell = f"{per_fold:11.1f}" if per_fold is not None else ""
         print(f"{name:<56} {each * 1e3:>10.1f} {fold_cell:>11} {share:>7}")
     print(f"bfloat16 / float32 training step: {step16 / step32:.2f}x")
+    print(
+        "training step, glibc's default allocator / freed memory reused: "
+        f"{step_default_allocator / step32:.2f}x"
+    )
     print(f"training step, Adam loop / fused: {step_loop / step32:.2f}x")
     if default_layout:
         print(
-            "training step, convolutions in the default layout / channels-last: "
+            "training step, every convolution direct NCHW / FFT and channels-last: "
             f"{step_default_layout / step32:.2f}x"
         )
     print(f"Adam step alone, loop / fused: {adam_loop / adam_fused:.2f}x")

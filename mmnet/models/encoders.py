@@ -207,13 +207,12 @@ class VisionTTGRU(nn.Module):
                 f"got {x.dtype} {list(x.shape)}"
             )
         b, t = x.shape[:2]
-        # reorder the uint8 frames (a quarter of float32's bytes), convert, then normalise with scale and
-        # shift vectors of H*W repeats of the channels' (a broadcast trailing axis of 3 runs 2.4x slower):
-        # bit for bit the values of normalising channels-first and reordering the floats, 1.5x faster
-        pixels = x.permute(0, 1, 3, 4, 2).reshape(b, t, -1).to(self.mean.dtype)
-        repeats = self.frame_shape[1] * self.frame_shape[2]
-        scale, shift = (1.0 / (255.0 * self.std)).repeat(repeats), (self.mean / self.std).repeat(repeats)
-        return pixels.mul_(scale).sub_(shift)
+        # convert and normalise channels-first (a broadcast over whole H x W planes), then reorder the
+        # floats: with freed memory reused (mmnet.tasks.allocator) 1.5x faster than reordering the uint8
+        # frames first, and bit for bit the same values
+        scale, shift = (1.0 / (255.0 * self.std))[:, None, None], (self.mean / self.std)[:, None, None]
+        pixels = x.to(self.mean.dtype).mul_(scale).sub_(shift)
+        return pixels.permute(0, 1, 3, 4, 2).reshape(b, t, -1)
 
     def sequence(self, x: torch.Tensor) -> torch.Tensor:
         """Args: x: uint8 ``[B, T, 3, H, W]``. Returns: ``[B, T, H_hidden]``."""
@@ -241,33 +240,84 @@ def _pool(size: tuple[int, int], kernel: tuple[int, int], stride: tuple[int, int
     return nn.MaxPool2d(window, stride), out
 
 
+def _fft_length(n: int) -> int:
+    """The smallest ``2^a 3^b 5^c >= n``: a length the FFT transforms fast."""
+    best = 1 << (n - 1).bit_length()
+    power3 = 1
+    while power3 < best:
+        power5 = power3
+        while power5 < best:
+            length = power5
+            while length < n:
+                length *= 2
+            best = min(best, length)
+            power5 *= 5
+        power3 *= 3
+    return best
+
+
+def fft_correlate2d(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None) -> torch.Tensor:
+    """``F.conv2d(x, weight, bias)`` (stride 1, no padding: a 'valid' cross-correlation) computed with
+    real 2-D FFTs, for a few input channels and a large kernel.
+
+    Each input channel's and each filter's transform (zero-padded to fast lengths at least the input's,
+    so that no valid output wraps around) is multiplied, summed over input channels, and transformed
+    back. The same values as the direct convolution up to float rounding (relative 1e-6 in float32,
+    1e-12 in float64), and the same gradients through autograd.
+
+    Args:
+        x: ``[B, C_in, H, W]``.
+        weight: ``[C_out, C_in, kh, kw]`` with ``kh <= H``, ``kw <= W``.
+        bias: ``[C_out]`` or None.
+
+    Returns:
+        ``[B, C_out, H - kh + 1, W - kw + 1]``.
+    """
+    (height, width), (kh, kw) = x.shape[-2:], weight.shape[-2:]
+    size = (_fft_length(height), _fft_length(width))
+    spectra = torch.fft.rfft2(x, s=size)  # [B, C_in, h, w']
+    filters = torch.fft.rfft2(weight, s=size).conj()  # correlation: the kernel's conjugate spectrum
+    product = sum(spectra[:, None, i] * filters[None, :, i] for i in range(x.shape[1]))
+    y = torch.fft.irfft2(product, s=size)[..., : height - kh + 1, : width - kw + 1]
+    return y if bias is None else y + bias[:, None, None]
+
+
 class _SameConv2d(nn.Conv2d):
     """Stride-1 convolution with Keras' 'same' padding: the odd extra row or column of an even kernel
     goes after the input, as in TensorFlow (padded explicitly: ``padding="same"`` warns on even kernels).
 
-    ``channels_last_with_grad``: while autograd records, convolve a channels-last copy of the padded
-    input. oneDNN's weight gradient of the audio CNN's 57x6 kernel over a batch of 5 is 2-3x faster so on
-    this CPU (`bench/train_step.py`); without gradients the default layout is as fast or faster, and the
-    values are the same up to float rounding either way.
+    ``with_grad``: how to convolve on a CPU while autograd records, the same values up to float rounding
+    each way (`bench/train_step.py` measures them against ``"direct"``):
+
+    - ``"direct"``: PyTorch's convolution of the default (NCHW) layout;
+    - ``"channels_last"``: of a channels-last copy of the padded input (oneDNN's weight gradient of the
+      audio CNN's second convolution over a batch of 5 is faster so);
+    - ``"fft"``: :func:`fft_correlate2d`, for the audio CNN's first convolution (2 channels, a 57x6
+      kernel), whose forward and weight gradient are 1.5x faster so on the project's CPU.
+
+    Without gradients, or on an accelerator, the direct convolution runs, so that inference, streams and
+    exports compute as before.
     """
 
+    WITH_GRAD = ("direct", "channels_last", "fft")
+
     def __init__(
-        self,
-        in_channels: int,
-        out_channels: int,
-        kernel: tuple[int, int],
-        channels_last_with_grad: bool = False,
+        self, in_channels: int, out_channels: int, kernel: tuple[int, int], with_grad: str = "direct"
     ) -> None:
         super().__init__(in_channels, out_channels, kernel)
+        if with_grad not in self.WITH_GRAD:
+            raise ValueError(f"with_grad={with_grad!r}: expected one of {self.WITH_GRAD}")
         (kt, kw) = kernel
         self.same = ((kw - 1) // 2, kw // 2, (kt - 1) // 2, kt // 2)
-        self.channels_last_with_grad = channels_last_with_grad
+        self.with_grad = with_grad
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         padded = F.pad(x, self.same)
-        if self.channels_last_with_grad and torch.is_grad_enabled():
-            padded = padded.contiguous(memory_format=torch.channels_last)
-        return super().forward(padded)
+        if self.with_grad == "direct" or not torch.is_grad_enabled() or padded.device.type != "cpu":
+            return super().forward(padded)
+        if self.with_grad == "fft":
+            return fft_correlate2d(padded, self.weight, self.bias)
+        return super().forward(padded.contiguous(memory_format=torch.channels_last))
 
 
 def _check_shape(name: str, x: torch.Tensor, shape: tuple[int, ...]) -> None:
@@ -297,9 +347,9 @@ class AudioCNN(nn.Module):
             raise ValueError(f"AudioCNN input_shape must be (channels, F, Ta), got {list(input_shape)}")
         channels, mel, steps = self.input_shape
         p = _check_dropout(dropout)
-        self.conv1 = _SameConv2d(channels, 20, (57, 6), channels_last_with_grad=True)
+        self.conv1 = _SameConv2d(channels, 20, (57, 6), with_grad="fft")
         self.pool1, size = _pool((steps, mel), (4, 4), (4, 4))
-        self.conv2 = _SameConv2d(20, 40, (1, 3), channels_last_with_grad=True)
+        self.conv2 = _SameConv2d(20, 40, (1, 3), with_grad="channels_last")
         self.pool2, size = _pool(size, (4, 4), (4, 4))
         self.fc1 = nn.Linear(40 * size[0] * size[1], 256)
         self.fc2 = nn.Linear(256, 256)

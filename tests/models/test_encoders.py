@@ -9,7 +9,15 @@ import pytest
 import torch
 from torch.nn import functional as F
 
-from mmnet.models.encoders import TTGRU, AudioCNN, HapticCNN, VisionTTGRU
+from mmnet.models.encoders import (
+    TTGRU,
+    AudioCNN,
+    HapticCNN,
+    VisionTTGRU,
+    _fft_length,
+    _SameConv2d,
+    fft_correlate2d,
+)
 
 SMALL = {"in_factors": [2, 3, 4], "hidden_factors": [2, 2, 3], "ranks": [1, 3, 2, 1]}  # M = 24, H = 12
 
@@ -258,29 +266,64 @@ def test_cnn_gradients_reach_every_parameter():
             assert p.grad is not None and p.grad.abs().sum() > 0, name
 
 
-def test_audio_cnn_trains_channels_last_with_the_same_values_and_gradients():
-    """The layout switch under autograd changes float rounding only: outputs and every gradient agree with
-    the default layout's; without gradients the default layout runs."""
+def test_audio_cnn_trains_by_fft_and_channels_last_with_the_same_values_and_gradients():
+    """The first convolution's FFT and the second's channels-last layout under autograd change float
+    rounding only: outputs and every gradient agree with the direct convolution's; without gradients
+    the direct convolution runs."""
     torch.manual_seed(0)
     encoder = AudioCNN((2, 60, 40)).double()
     x = torch.randn(3, 2, 60, 40, dtype=torch.float64)
 
-    def outputs_and_gradients(channels_last: bool):
-        for conv in (encoder.conv1, encoder.conv2):
-            conv.channels_last_with_grad = channels_last
+    def outputs_and_gradients(ways: tuple[str, str]):
+        for conv, way in zip((encoder.conv1, encoder.conv2), ways, strict=True):
+            conv.with_grad = way
         encoder.zero_grad()
         y = encoder(x)
         (y * torch.linspace(-1, 1, y.shape[1], dtype=y.dtype)).sum().backward()
         return y.detach(), {n: p.grad.clone() for n, p in encoder.named_parameters()}
 
-    assert encoder.conv1.channels_last_with_grad and encoder.conv2.channels_last_with_grad
-    fast, fast_grads = outputs_and_gradients(True)
-    plain, plain_grads = outputs_and_gradients(False)
+    assert (encoder.conv1.with_grad, encoder.conv2.with_grad) == ("fft", "channels_last")
+    fast, fast_grads = outputs_and_gradients(("fft", "channels_last"))
+    plain, plain_grads = outputs_and_gradients(("direct", "direct"))
     torch.testing.assert_close(fast, plain, rtol=1e-10, atol=1e-12)
     for name, grad in plain_grads.items():
         torch.testing.assert_close(fast_grads[name], grad, rtol=1e-10, atol=1e-12, msg=name)
-    encoder.conv1.channels_last_with_grad = True
-    image = encoder.image(x)
-    assert encoder.conv1(image).is_contiguous(memory_format=torch.channels_last)
+    encoder.conv2.with_grad = "channels_last"
+    y = encoder.conv1(encoder.image(x))
+    assert encoder.conv2(y).is_contiguous(memory_format=torch.channels_last)
     with torch.no_grad():
-        assert encoder.conv1(image).is_contiguous()
+        assert encoder.conv2(y).is_contiguous()
+
+
+@pytest.mark.parametrize(
+    ("batch", "channels", "size", "kernel"),
+    [(2, 2, (61, 13), (57, 6)), (1, 3, (7, 5), (7, 5)), (3, 1, (10, 9), (1, 3)), (1, 2, (97, 11), (20, 2))],
+)
+def test_the_fft_correlation_is_the_direct_convolution(batch, channels, size, kernel):
+    torch.manual_seed(0)
+    x = torch.randn(batch, channels, *size, dtype=torch.float64)
+    weight = torch.randn(4, channels, *kernel, dtype=torch.float64)
+    bias = torch.randn(4, dtype=torch.float64)
+    direct = F.conv2d(x, weight, bias)
+    torch.testing.assert_close(fft_correlate2d(x, weight, bias), direct, rtol=1e-10, atol=1e-10)
+    torch.testing.assert_close(fft_correlate2d(x, weight, None), F.conv2d(x, weight), rtol=1e-10, atol=1e-10)
+    single = fft_correlate2d(x.float(), weight.float(), bias.float())
+    torch.testing.assert_close(single, direct.float(), rtol=1e-4, atol=1e-4)
+
+
+def test_fft_lengths_are_the_smallest_products_of_2_3_and_5_not_below_n():
+    smooth = [n for n in range(1, 400) if _is_5_smooth(n)]
+    for n in range(1, 400):
+        assert _fft_length(n) == min(m for m in [*smooth, 400, 405] if m >= n)
+
+
+def _is_5_smooth(n: int) -> bool:
+    for p in (2, 3, 5):
+        while n % p == 0:
+            n //= p
+    return n == 1
+
+
+def test_an_unknown_convolution_way_is_refused():
+    with pytest.raises(ValueError, match="with_grad='winograd'"):
+        _SameConv2d(1, 1, (3, 3), with_grad="winograd")
