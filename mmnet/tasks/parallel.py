@@ -11,6 +11,12 @@ back through a queue; an exception in a piece stops the others and is raised aga
 type (a `~mmnet.data.problems.DatasetError` stays one); a piece whose process dies without a result (killed,
 out of memory) is an error naming it. On Linux each process is killed with its parent, so a killed run
 leaves no fold training on behind it; the rerun resumes it as it resumes any fold.
+
+With ``idle_cores`` given, a piece beyond the first running one starts only once the machine has an
+idle core (`IdleCores`: measured from ``/proc/stat``): beside another job that already keeps the cores
+busy, pieces run one at a time and each gets a larger share of a core, rather than every process of
+both jobs getting half of one. Each piece still runs in its own one-thread process, so what it computes
+does not depend on when it starts.
 """
 
 from __future__ import annotations
@@ -18,10 +24,12 @@ from __future__ import annotations
 import ctypes
 import logging
 import multiprocessing
+import os
 import pickle
 import queue
 import signal
 import sys
+import time
 import traceback
 from collections.abc import Callable, Hashable, Sequence
 from typing import TypeVar
@@ -37,8 +45,59 @@ R = TypeVar("R")
 _PR_SET_PDEATHSIG = 1
 
 
+IDLE_TO_START = 0.75
+"""Idle cores (averaged over `IdleCores`' last interval) the machine needs before another piece starts."""
+RECHECK_S = 5.0
+"""How long to wait for a result before measuring the idle cores again, while a piece waits for one."""
+
+
+class IdleCores:
+    """How many of this process's cores (its CPU affinity) sat idle since the previous call, from their
+    idle and iowait time in ``/proc/stat``; the first call measures over ``first_interval_s``. Where the
+    file is missing (not Linux) every call returns the core count, so nothing waits."""
+
+    def __init__(self, first_interval_s: float = 1.0, stat: str = "/proc/stat") -> None:
+        self.first_interval_s, self.stat = first_interval_s, stat
+        self.cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
+        self.previous: tuple[float, float] | None = None
+
+    def __call__(self) -> float:
+        if self.previous is None:
+            self.previous = self._read()
+            time.sleep(self.first_interval_s if self.previous is not None else 0.0)
+        now = self._read()
+        if now is None or self.previous is None:
+            return float(len(self.cores) if self.cores else os.cpu_count() or 1)
+        (idle_before, total_before), (idle, total) = self.previous, now
+        self.previous = now
+        return len(self.cores) * (idle - idle_before) / max(total - total_before, 1e-9)
+
+    def _read(self) -> tuple[float, float] | None:
+        """``(idle + iowait, all)`` clock ticks of this process's cores per core; None without the file."""
+        try:
+            with open(self.stat, encoding="ascii") as handle:
+                lines = [line.split() for line in handle if line.startswith("cpu") and line[3].isdigit()]
+        except OSError:
+            return None
+        if self.cores is None:
+            self.cores = [int(fields[0][3:]) for fields in lines]
+        mine = set(self.cores)
+        idle = total = 0.0
+        for fields in lines:
+            if int(fields[0][3:]) in mine:
+                ticks = [float(v) for v in fields[1:9]]  # user nice system idle iowait irq softirq steal
+                idle += ticks[3] + ticks[4]
+                total += sum(ticks)
+        return idle / len(mine), total / len(mine)
+
+
 def run_forked(
-    work: Callable[[K], R], items: Sequence[K], workers: int, label: str, progress: bool
+    work: Callable[[K], R],
+    items: Sequence[K],
+    workers: int,
+    label: str,
+    progress: bool,
+    idle_cores: Callable[[], float] | None = None,
 ) -> dict[K, R]:
     """``{item: work(item)}`` with at most ``workers`` items running at once, each in a forked process
     with one torch thread.
@@ -54,6 +113,8 @@ def run_forked(
         workers: processes at once (at least 1).
         label: what the progress bar counts (``"folds"``).
         progress: show a bar of finished pieces.
+        idle_cores: when given (e.g. an `IdleCores`), a piece starts beside others already running only
+            while it returns at least `IDLE_TO_START`; otherwise up to ``workers`` start at once.
 
     Raises:
         whatever ``work`` raised for the first piece that failed (the others are stopped);
@@ -68,16 +129,26 @@ def run_forked(
         MofNCompleteColumn(),
         TimeElapsedColumn(),
     )
+    told = False
     with Progress(*columns, disable=not progress) as bar:
-        task = bar.add_task(f"{label}, {workers} at once", total=len(items))
+        task = bar.add_task(f"{label}, up to {workers} at once", total=len(items))
         try:
             while waiting or running:
                 while waiting and len(running) < workers:
+                    if running and idle_cores is not None and idle_cores() < IDLE_TO_START:
+                        if not told:
+                            log.info("no idle core: %s start one at a time while the machine is busy", label)
+                            told = True
+                        break
                     item = waiting.pop(0)
                     process = context.Process(target=_child, args=(work, item, results), daemon=True)
                     process.start()
                     running[item] = process
-                item, ok, payload = _next_result(results, running)
+                patience = RECHECK_S if waiting and len(running) < workers else None
+                message = _next_result(results, running, patience)
+                if message is None:
+                    continue
+                item, ok, payload = message
                 running.pop(item).join()
                 if not ok:
                     raise payload
@@ -90,11 +161,14 @@ def run_forked(
     return done
 
 
-def _next_result(results: multiprocessing.Queue, running: dict) -> tuple:
-    """The next ``(item, ok, result or exception)``; a process that ended without one is an error."""
+def _next_result(results: multiprocessing.Queue, running: dict, patience: float | None) -> tuple | None:
+    """The next ``(item, ok, result or exception)``; a process that ended without one is an error. None
+    when ``patience`` seconds passed without one (None: wait as long as it takes)."""
+    deadline = None if patience is None else time.monotonic() + patience
     while True:
+        wait = 1.0 if deadline is None else min(1.0, max(0.0, deadline - time.monotonic()))
         try:
-            return results.get(timeout=1.0)
+            return results.get(timeout=wait)
         except queue.Empty:
             for item, process in running.items():
                 if process.exitcode is not None:  # ended; its message may still be in the pipe
@@ -107,6 +181,8 @@ def _next_result(results: multiprocessing.Queue, running: dict) -> tuple:
                             False,
                             RuntimeError(f"{item!r}: its process ended without a result ({reason})"),
                         )
+            if deadline is not None and time.monotonic() >= deadline:
+                return None
 
 
 def _describe_exit(code: int) -> str:

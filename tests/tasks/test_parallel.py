@@ -12,9 +12,10 @@ from pathlib import Path
 import pytest
 import torch
 
+import mmnet.tasks.parallel
 from mmnet.data.problems import DatasetError, InvalidFile, Problem
 from mmnet.run import train
-from mmnet.tasks.parallel import run_forked
+from mmnet.tasks.parallel import IdleCores, run_forked
 from tests.configs import compose_train
 from tests.test_train_entry import SMALL_MODEL, _tiny_overrides
 
@@ -33,6 +34,63 @@ def test_every_item_runs_in_a_process_of_its_own_with_one_thread():
     assert {k: v[:2] for k, v in done.items()} == {1: (1, 1), 2: (4, 1), 3: (9, 1)}
     pids = {v[2] for v in done.values()}
     assert len(pids) == 3 and os.getpid() not in pids
+
+
+def _sleep_and_time(x: int) -> tuple[float, float]:
+    start = time.monotonic()
+    time.sleep(1.0)
+    return start, time.monotonic()
+
+
+class _Busy:
+    """A machine with no idle core until ``calls`` checks have been made, then two."""
+
+    def __init__(self, calls: int) -> None:
+        self.calls, self.seen = calls, 0
+
+    def __call__(self) -> float:
+        self.seen += 1
+        return 0.0 if self.seen <= self.calls else 2.0
+
+
+def _overlapping(spans: dict) -> bool:
+    (a_start, a_end), (b_start, b_end) = sorted(spans.values())
+    return b_start < a_end
+
+
+def test_on_a_busy_machine_pieces_wait_for_an_idle_core(monkeypatch):
+    monkeypatch.setattr(mmnet.tasks.parallel, "RECHECK_S", 0.2)
+    busy = run_forked(_sleep_and_time, [1, 2], workers=2, label="items", progress=False, idle_cores=_Busy(99))
+    assert not _overlapping(busy)  # one at a time: the second started after the first had finished
+    idle = run_forked(_sleep_and_time, [1, 2], workers=2, label="items", progress=False, idle_cores=_Busy(0))
+    assert _overlapping(idle)
+    # a core that becomes idle while the first piece runs lets the second start beside it
+    later = _Busy(1)
+    freed = run_forked(_sleep_and_time, [1, 2], workers=2, label="items", progress=False, idle_cores=later)
+    assert _overlapping(freed) and later.seen == 2
+
+
+def test_idle_cores_are_read_from_proc_stat(tmp_path):
+    stat = tmp_path / "stat"
+    stat.write_text("cpu  30 0 10 60 0 0 0 0 0 0\ncpu0 10 0 5 35 0 0 0 0 0 0\ncpu1 20 0 5 25 0 0 0 0 0 0\n")
+    idle = IdleCores(first_interval_s=0.0, stat=str(stat))
+    idle.cores = [0, 1]
+    assert idle() == 0.0  # nothing changed between the two reads
+    # cpu0 100 ticks all idle, cpu1 100 ticks 25 idle + 25 iowait: 1.5 cores idle
+    stat.write_text("cpu  0\ncpu0 10 0 5 135 0 0 0 0 0 0\ncpu1 70 0 5 50 25 0 0 0 0 0\n")
+    assert idle() == pytest.approx(1.5)
+    idle.cores = [1]  # only the cores this process may run on count
+    stat.write_text("cpu  0\ncpu0 10 0 5 235 0 0 0 0 0 0\ncpu1 170 0 5 50 25 0 0 0 0 0\n")
+    idle.previous = idle._read()
+    stat.write_text("cpu  0\ncpu0 10 0 5 335 0 0 0 0 0 0\ncpu1 270 0 5 50 25 0 0 0 0 0\n")
+    assert idle() == 0.0
+    missing = IdleCores(stat=str(tmp_path / "missing"))
+    assert missing() >= 1  # elsewhere nothing waits
+
+
+def test_idle_cores_of_this_machine_lie_between_none_and_all():
+    idle = IdleCores(first_interval_s=0.2)
+    assert 0.0 <= idle() <= len(os.sched_getaffinity(0)) + 1e-6
 
 
 def _fail_on_two(x: int) -> int:
