@@ -73,7 +73,8 @@ class IdleCores:
         return len(self.cores) * (idle - idle_before) / max(total - total_before, 1e-9)
 
     def _read(self) -> tuple[float, float] | None:
-        """``(idle + iowait, all)`` clock ticks of this process's cores per core; None without the file."""
+        """``(idle + iowait, all)`` clock ticks of this process's cores, summed; None without the file or
+        without a line for those cores."""
         try:
             with open(self.stat, encoding="ascii") as handle:
                 lines = [line.split() for line in handle if line.startswith("cpu") and line[3].isdigit()]
@@ -82,13 +83,11 @@ class IdleCores:
         if self.cores is None:
             self.cores = [int(fields[0][3:]) for fields in lines]
         mine = set(self.cores)
-        idle = total = 0.0
-        for fields in lines:
-            if int(fields[0][3:]) in mine:
-                ticks = [float(v) for v in fields[1:9]]  # user nice system idle iowait irq softirq steal
-                idle += ticks[3] + ticks[4]
-                total += sum(ticks)
-        return idle / len(mine), total / len(mine)
+        ticks = [[float(v) for v in fields[1:9]] for fields in lines if int(fields[0][3:]) in mine]
+        if not ticks:
+            return None
+        # user nice system idle iowait irq softirq steal
+        return sum(t[3] + t[4] for t in ticks), sum(sum(t) for t in ticks)
 
 
 def run_forked(

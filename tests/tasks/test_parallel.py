@@ -86,6 +86,8 @@ def test_idle_cores_are_read_from_proc_stat(tmp_path):
     assert idle() == 0.0
     missing = IdleCores(stat=str(tmp_path / "missing"))
     assert missing() >= 1  # elsewhere nothing waits
+    idle.cores = [7]  # a file without this process's cores: nothing waits either
+    assert idle() == 1
 
 
 def test_idle_cores_of_this_machine_lie_between_none_and_all():
