@@ -26,7 +26,7 @@ def _page_faults(mb: int, repeats: int) -> int:
 def _faults_before_and_after() -> None:
     before = _page_faults(TENSOR_MB, REPEATS)
     assert reuse_freed_memory()
-    _page_faults(TENSOR_MB, 1)  # the heap grows once
+    _page_faults(TENSOR_MB, 4)  # the heap grows to hold it (once or twice, as small blocks interleave)
     after = _page_faults(TENSOR_MB, REPEATS)
     print(before, after)
 
