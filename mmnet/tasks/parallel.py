@@ -45,8 +45,9 @@ R = TypeVar("R")
 _PR_SET_PDEATHSIG = 1
 
 
-IDLE_TO_START = 0.75
-"""Idle cores (averaged over `IdleCores`' last interval) the machine needs before another piece starts."""
+IDLE_TO_START = 0.5
+"""Idle cores (averaged over `IdleCores`' last interval) the machine needs before another piece starts: half
+a core, so that a light background process does not hold back a fold while another job's full cores do."""
 RECHECK_S = 5.0
 """How long to wait for a result before measuring the idle cores again, while a piece waits for one."""
 
