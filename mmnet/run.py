@@ -76,8 +76,8 @@ def train(cfg: DictConfig, output_dir: Path | str | None = None) -> dict:
     has nothing to train on the data, or on the non-zero ranks of a distributed run). Torch's threads
     are set first (:func:`configure_threads` from ``cfg.threads``), and freed memory is kept for reuse
     (`mmnet.tasks.allocator.reuse_freed_memory`); up to :func:`fold_workers` folds train at once, each in
-    a process of one thread, and with ``parallel_folds`` null a fold starts beside others only while the
-    machine has an idle core (`mmnet.tasks.parallel.IdleCores`).
+    a process of one thread, and with ``parallel_folds`` null a fold starts beside others only while no
+    other job's tasks are runnable (`mmnet.tasks.parallel.OtherTasks`).
 
     Raises:
         ValueError: for an unknown ``task.name``.
@@ -88,8 +88,8 @@ def train(cfg: DictConfig, output_dir: Path | str | None = None) -> dict:
     reuse_freed_memory()
     workers = fold_workers(cfg, parallel_jobs() or 1)
     run_dir = Path(output_dir) if output_dir is not None else Path(cfg.output_dir)
-    when_idle = cfg.get("parallel_folds") is None  # the default adapts to a busy machine; a setting is kept
-    return cross_validate(JOBS[cfg.task.name](cfg), run_dir, workers=workers, when_idle=when_idle)
+    adapt = cfg.get("parallel_folds") is None  # the default adapts to a busy machine; a setting is kept
+    return cross_validate(JOBS[cfg.task.name](cfg), run_dir, workers=workers, adapt_to_load=adapt)
 
 
 def fold_workers(cfg: DictConfig, sweep_jobs: int = 1, cores: int | None = None) -> int:

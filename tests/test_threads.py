@@ -34,14 +34,14 @@ def test_threads_are_set_explicitly_or_shared_among_parallel_jobs(restore_thread
 def test_train_honours_the_thread_setting_before_any_fold(restore_threads, monkeypatch):
     seen = []
 
-    def record(job, run_dir, workers, when_idle):
-        seen.append((torch.get_num_threads(), when_idle))
+    def record(job, run_dir, workers, adapt_to_load):
+        seen.append((torch.get_num_threads(), adapt_to_load))
 
     monkeypatch.setattr(mmnet.run, "cross_validate", record)
     torch.set_num_threads(2)
     train(compose_train(["threads=1"]), "unused")
     train(compose_train(["threads=1", "parallel_folds=2"]), "unused")
-    # the default waits for an idle core before a fold starts beside others; a setting is kept as given
+    # the default adapts the folds at once to the machine's load; a setting is kept as given
     assert seen == [(1, True), (1, False)]
 
 

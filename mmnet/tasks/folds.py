@@ -25,7 +25,7 @@ from omegaconf import DictConfig, OmegaConf
 from rich.console import Console
 
 from mmnet.files import write_json
-from mmnet.tasks.parallel import IdleCores, run_forked
+from mmnet.tasks.parallel import OtherTasks, quickest_workers, run_forked
 
 log = logging.getLogger(__name__)
 
@@ -52,15 +52,17 @@ class FamilyJob(Protocol):
         """One line for the console."""
 
 
-def cross_validate(job: FamilyJob, run_dir: Path, workers: int = 1, when_idle: bool = False) -> dict:
+def cross_validate(job: FamilyJob, run_dir: Path, workers: int = 1, adapt_to_load: bool = False) -> dict:
     """Run every fold of ``job`` that has not finished before, then write ``results.json``.
 
     Args:
         workers: folds trained at once, each in a forked process with one torch thread (at most the
             folds left); 1 runs them here, one after another, with this process's threads (what a
             distributed run must do: every rank takes part in every fold).
-        when_idle: with ``workers`` above 1, a fold starts beside others only while the machine has an
-            idle core (`mmnet.tasks.parallel.IdleCores`).
+        adapt_to_load: with ``workers`` above 1, take ``workers`` as the cores to use: train the number
+            of folds at once that finishes the folds left soonest on them
+            (`mmnet.tasks.parallel.quickest_workers`), and start a fold beside others only while no other
+            job's tasks are runnable (`mmnet.tasks.parallel.OtherTasks`).
 
     Returns:
         the results, or ``{}`` when there is nothing to train or on the non-zero ranks of a distributed run.
@@ -69,12 +71,14 @@ def cross_validate(job: FamilyJob, run_dir: Path, workers: int = 1, when_idle: b
     indices = job.prepare(run_dir)
     done = {index: finished_metrics(run_dir / f"fold{index}", f"fold {index}") for index in indices}
     left = [index for index in indices if done[index] is None]
-    workers = min(workers, len(left))
+    workers = (
+        quickest_workers(len(left), workers) if adapt_to_load and workers > 1 else min(workers, len(left))
+    )
     if workers > 1:
         log.info("training up to %d folds at once, one torch thread each", workers)
         work = partial(_run_fold_quietly, job, run_dir)
-        idle = IdleCores() if when_idle else None
-        done |= run_forked(work, left, workers, "folds", job.cfg.progress, idle_cores=idle)
+        others = OtherTasks() if adapt_to_load else None
+        done |= run_forked(work, left, workers, "folds", job.cfg.progress, other_tasks=others)
     else:
         done |= {index: run_fold(job, run_dir, index) for index in left}
     per_fold = [done[index] for index in indices]

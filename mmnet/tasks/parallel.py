@@ -12,11 +12,11 @@ type (a `~mmnet.data.problems.DatasetError` stays one); a piece whose process di
 out of memory) is an error naming it. On Linux each process is killed with its parent, so a killed run
 leaves no fold training on behind it; the rerun resumes it as it resumes any fold.
 
-With ``idle_cores`` given, a piece beyond the first running one starts only once the machine has an
-idle core (`IdleCores`: measured from ``/proc/stat``): beside another job that already keeps the cores
-busy, pieces run one at a time and each gets a larger share of a core, rather than every process of
-both jobs getting half of one. Each piece still runs in its own one-thread process, so what it computes
-does not depend on when it starts.
+With ``other_tasks`` given, a piece beyond the first running one starts only while no other job's
+tasks are runnable (`OtherTasks`, from ``/proc/loadavg``): beside another job that keeps the cores busy,
+pieces run one at a time and each gets a larger share of a core, rather than every process of both jobs
+getting half of one. Each piece still runs in its own one-thread process, so what it computes does not
+depend on when it starts.
 """
 
 from __future__ import annotations
@@ -24,7 +24,6 @@ from __future__ import annotations
 import ctypes
 import logging
 import multiprocessing
-import os
 import pickle
 import queue
 import signal
@@ -45,50 +44,50 @@ R = TypeVar("R")
 _PR_SET_PDEATHSIG = 1
 
 
-IDLE_TO_START = 0.5
-"""Idle cores (averaged over `IdleCores`' last interval) the machine needs before another piece starts: half
-a core, so that a light background process does not hold back a fold while another job's full cores do."""
+OTHER_TASKS_TO_WAIT = 0.5
+"""Runnable tasks besides this run's (averaged by `OtherTasks`) from which another piece waits."""
 RECHECK_S = 5.0
-"""How long to wait for a result before measuring the idle cores again, while a piece waits for one."""
+"""How long to wait for a result before counting the other tasks again, while a piece waits."""
 
 
-class IdleCores:
-    """How many of this process's cores (its CPU affinity) sat idle since the previous call, from their
-    idle and iowait time in ``/proc/stat``; the first call measures over ``first_interval_s``. Where the
-    file is missing (not Linux) every call returns the core count, so nothing waits."""
+class OtherTasks:
+    """How many tasks besides the caller are runnable on the machine: the running count of
+    ``/proc/loadavg`` (tasks running or waiting for a core, every process's threads) averaged over
+    ``samples`` reads ``interval_s`` apart, less the reader itself. A fold of this run counts as one
+    while it trains, so the caller subtracts its own. Unlike idle time, the count still tells a busy
+    machine from one that this run's own pieces fill. Where the file is missing (not Linux) it is 0, so
+    nothing waits."""
 
-    def __init__(self, first_interval_s: float = 1.0, stat: str = "/proc/stat") -> None:
-        self.first_interval_s, self.stat = first_interval_s, stat
-        self.cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
-        self.previous: tuple[float, float] | None = None
+    def __init__(self, samples: int = 10, interval_s: float = 0.1, loadavg: str = "/proc/loadavg") -> None:
+        self.samples, self.interval_s, self.loadavg = samples, interval_s, loadavg
 
     def __call__(self) -> float:
-        if self.previous is None:
-            self.previous = self._read()
-            time.sleep(self.first_interval_s if self.previous is not None else 0.0)
-        now = self._read()
-        if now is None or self.previous is None:
-            return float(len(self.cores) if self.cores else os.cpu_count() or 1)
-        (idle_before, total_before), (idle, total) = self.previous, now
-        self.previous = now
-        return len(self.cores) * (idle - idle_before) / max(total - total_before, 1e-9)
+        counts = []
+        for i in range(self.samples):
+            if i:
+                time.sleep(self.interval_s)
+            try:
+                with open(self.loadavg, encoding="ascii") as handle:
+                    counts.append(int(handle.read().split()[3].split("/")[0]))
+            except (OSError, IndexError, ValueError):
+                return 0.0
+        return max(0.0, sum(counts) / len(counts) - 1)
 
-    def _read(self) -> tuple[float, float] | None:
-        """``(idle + iowait, all)`` clock ticks of this process's cores, summed; None without the file or
-        without a line for those cores."""
-        try:
-            with open(self.stat, encoding="ascii") as handle:
-                lines = [line.split() for line in handle if line.startswith("cpu") and line[3].isdigit()]
-        except OSError:
-            return None
-        if self.cores is None:
-            self.cores = [int(fields[0][3:]) for fields in lines]
-        mine = set(self.cores)
-        ticks = [[float(v) for v in fields[1:9]] for fields in lines if int(fields[0][3:]) in mine]
-        if not ticks:
-            return None
-        # user nice system idle iowait irq softirq steal
-        return sum(t[3] + t[4] for t in ticks), sum(sum(t) for t in ticks)
+
+def quickest_workers(pieces: int, cores: int) -> int:
+    """The fewest one-thread processes at once, from ``cores`` to twice as many (and at most
+    ``pieces``), that finish ``pieces`` equal pieces soonest on ``cores`` cores, when a round of ``n``
+    pieces takes ``max(1, n / cores)`` piece-times. Five folds on two cores: three at once, then two
+    (2.5 fold-times), rather than two, two and one (3.0), where the last would train alone beside an
+    idle core."""
+    if pieces <= cores:
+        return max(1, pieces)
+
+    def makespan(workers: int) -> float:
+        full, rest = divmod(pieces, workers)
+        return full * max(1.0, workers / cores) + (max(1.0, rest / cores) if rest else 0.0)
+
+    return min(range(cores, min(pieces, 2 * cores) + 1), key=lambda w: (makespan(w), w))
 
 
 def run_forked(
@@ -97,7 +96,7 @@ def run_forked(
     workers: int,
     label: str,
     progress: bool,
-    idle_cores: Callable[[], float] | None = None,
+    other_tasks: Callable[[], float] | None = None,
 ) -> dict[K, R]:
     """``{item: work(item)}`` with at most ``workers`` items running at once, each in a forked process
     with one torch thread.
@@ -113,8 +112,9 @@ def run_forked(
         workers: processes at once (at least 1).
         label: what the progress bar counts (``"folds"``).
         progress: show a bar of finished pieces.
-        idle_cores: when given (e.g. an `IdleCores`), a piece starts beside others already running only
-            while it returns at least `IDLE_TO_START`; otherwise up to ``workers`` start at once.
+        other_tasks: when given (e.g. an `OtherTasks`), a piece starts beside others already running only
+            while the runnable tasks it counts, less the pieces running, stay under
+            `OTHER_TASKS_TO_WAIT`; otherwise up to ``workers`` start at once.
 
     Raises:
         whatever ``work`` raised for the first piece that failed (the others are stopped);
@@ -135,9 +135,9 @@ def run_forked(
         try:
             while waiting or running:
                 while waiting and len(running) < workers:
-                    if running and idle_cores is not None and idle_cores() < IDLE_TO_START:
+                    if running and other_tasks is not None and _busy(other_tasks, len(running)):
                         if not told:
-                            log.info("no idle core: %s start one at a time while the machine is busy", label)
+                            log.info("another job keeps the machine busy: %s start one at a time", label)
                             told = True
                         break
                     item = waiting.pop(0)
@@ -159,6 +159,11 @@ def run_forked(
                 process.kill()
                 process.join()
     return done
+
+
+def _busy(other_tasks: Callable[[], float], running: int) -> bool:
+    """Whether tasks other than this run's ``running`` pieces keep the machine busy."""
+    return other_tasks() - running >= OTHER_TASKS_TO_WAIT
 
 
 def _next_result(results: multiprocessing.Queue, running: dict, patience: float | None) -> tuple | None:

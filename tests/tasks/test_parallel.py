@@ -15,7 +15,7 @@ import torch
 import mmnet.tasks.parallel
 from mmnet.data.problems import DatasetError, InvalidFile, Problem
 from mmnet.run import train
-from mmnet.tasks.parallel import IdleCores, run_forked
+from mmnet.tasks.parallel import OtherTasks, quickest_workers, run_forked
 from tests.configs import compose_train
 from tests.test_train_entry import SMALL_MODEL, _tiny_overrides
 
@@ -43,14 +43,15 @@ def _sleep_and_time(x: int) -> tuple[float, float]:
 
 
 class _Busy:
-    """A machine with no idle core until ``calls`` checks have been made, then two."""
+    """Another job's two runnable tasks until ``calls`` counts have been made, then none: the count
+    `OtherTasks` gives, which includes this run's running pieces."""
 
-    def __init__(self, calls: int) -> None:
-        self.calls, self.seen = calls, 0
+    def __init__(self, calls: int, running: list) -> None:
+        self.calls, self.seen, self.running = calls, 0, running
 
     def __call__(self) -> float:
         self.seen += 1
-        return 0.0 if self.seen <= self.calls else 2.0
+        return (2.0 if self.seen <= self.calls else 0.0) + len(self.running)
 
 
 def _overlapping(spans: dict) -> bool:
@@ -58,41 +59,35 @@ def _overlapping(spans: dict) -> bool:
     return b_start < a_end
 
 
-def test_on_a_busy_machine_pieces_wait_for_an_idle_core(monkeypatch):
+def test_on_a_busy_machine_pieces_wait_for_the_other_job(monkeypatch):
     monkeypatch.setattr(mmnet.tasks.parallel, "RECHECK_S", 0.2)
-    busy = run_forked(_sleep_and_time, [1, 2], workers=2, label="items", progress=False, idle_cores=_Busy(99))
+    one = [None]  # the one piece running whenever the count is taken
+    busy = run_forked(_sleep_and_time, [1, 2], 2, "items", False, other_tasks=_Busy(99, one))
     assert not _overlapping(busy)  # one at a time: the second started after the first had finished
-    idle = run_forked(_sleep_and_time, [1, 2], workers=2, label="items", progress=False, idle_cores=_Busy(0))
+    idle = run_forked(_sleep_and_time, [1, 2], 2, "items", False, other_tasks=_Busy(0, one))
     assert _overlapping(idle)
-    # a core that becomes idle while the first piece runs lets the second start beside it
-    later = _Busy(1)
-    freed = run_forked(_sleep_and_time, [1, 2], workers=2, label="items", progress=False, idle_cores=later)
+    # the other job ending while the first piece runs lets the second start beside it
+    later = _Busy(1, one)
+    freed = run_forked(_sleep_and_time, [1, 2], 2, "items", False, other_tasks=later)
     assert _overlapping(freed) and later.seen == 2
 
 
-def test_idle_cores_are_read_from_proc_stat(tmp_path):
-    stat = tmp_path / "stat"
-    stat.write_text("cpu  30 0 10 60 0 0 0 0 0 0\ncpu0 10 0 5 35 0 0 0 0 0 0\ncpu1 20 0 5 25 0 0 0 0 0 0\n")
-    idle = IdleCores(first_interval_s=0.0, stat=str(stat))
-    idle.cores = [0, 1]
-    assert idle() == 0.0  # nothing changed between the two reads
-    # cpu0 100 ticks all idle, cpu1 100 ticks 25 idle + 25 iowait: 1.5 cores idle
-    stat.write_text("cpu  0\ncpu0 10 0 5 135 0 0 0 0 0 0\ncpu1 70 0 5 50 25 0 0 0 0 0\n")
-    assert idle() == pytest.approx(1.5)
-    idle.cores = [1]  # only the cores this process may run on count
-    stat.write_text("cpu  0\ncpu0 10 0 5 235 0 0 0 0 0 0\ncpu1 170 0 5 50 25 0 0 0 0 0\n")
-    idle.previous = idle._read()
-    stat.write_text("cpu  0\ncpu0 10 0 5 335 0 0 0 0 0 0\ncpu1 270 0 5 50 25 0 0 0 0 0\n")
-    assert idle() == 0.0
-    missing = IdleCores(stat=str(tmp_path / "missing"))
-    assert missing() >= 1  # elsewhere nothing waits
-    idle.cores = [7]  # a file without this process's cores: nothing waits either
-    assert idle() == 1
+def test_other_tasks_are_the_runnable_count_of_proc_loadavg_less_the_reader(tmp_path):
+    loadavg = tmp_path / "loadavg"
+    loadavg.write_text("2.10 1.50 0.90 3/612 4242\n")
+    assert OtherTasks(samples=3, interval_s=0.0, loadavg=str(loadavg))() == 2.0
+    loadavg.write_text("0.00 0.00 0.00 1/612 4242\n")
+    assert OtherTasks(samples=1, loadavg=str(loadavg))() == 0.0
+    assert OtherTasks(loadavg=str(tmp_path / "missing"))() == 0.0  # elsewhere nothing waits
+    assert OtherTasks(samples=2, interval_s=0.05)() >= 0.0  # this machine's
 
 
-def test_idle_cores_of_this_machine_lie_between_none_and_all():
-    idle = IdleCores(first_interval_s=0.2)
-    assert 0.0 <= idle() <= len(os.sched_getaffinity(0)) + 1e-6
+def test_five_folds_on_two_cores_train_three_then_two():
+    assert quickest_workers(5, 2) == 3  # 1.5 + 1 fold-times, against 3 for two, two and one
+    assert quickest_workers(10, 2) == 2  # five rounds of two; three at once would take 5.5
+    assert quickest_workers(2, 2) == 2 and quickest_workers(1, 2) == 1
+    assert quickest_workers(5, 1) == 1  # one core: nothing gained by two processes
+    assert quickest_workers(5, 8) == 5
 
 
 def _fail_on_two(x: int) -> int:
