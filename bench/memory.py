@@ -103,6 +103,8 @@ def main(argv: list[str] | None = None) -> None:
             pss, rss = result["peak_pss_kib"] / 2**20, result["peak_rss_kib"] / 2**20
             rows.append((objects, pss, rss, time.perf_counter() - start))
     what = "five folds" if args.full else "folds 0 and 1, one epoch"
+    if args.overrides:
+        what += ", then " + " ".join(args.overrides)
     print(f"\ntrain.py (fusion, shake, {what}), peak memory of the run's processes together (PSS)")
     header = ("objects per category", "recordings", "peak GiB", "largest process", "seconds")
     print("{:>20} {:>11} {:>9} {:>16} {:>8}".format(*header))

@@ -19,7 +19,7 @@ seed: 0
 cache_dir: .cache/features   # preprocessed features, reused across runs
 workers: 0                   # processes for generation and features; 0 = one per core
 threads: null                # torch threads of each process; null: its share of the cores (parallel sweep jobs, parallel folds)
-parallel_folds: null         # folds trained at once, one torch thread each; null: up to one per core on a CPU (at most 5), each started while a core is idle; 1 on a GPU
+parallel_folds: null         # folds trained at once, one torch thread each; null: on a CPU as many as finish soonest on its cores (5 folds, 2 cores: 3 then 2), one at a time beside another job; 1 on a GPU
 progress: true
 output_dir: ${hydra:runtime.output_dir}
 eval:

@@ -97,10 +97,12 @@ def fold_workers(cfg: DictConfig, sweep_jobs: int = 1, cores: int | None = None)
     (`mmnet.tasks.folds.cross_validate`).
 
     ``parallel_folds`` when given. Otherwise, for a run on the CPU in one process with ``threads`` null or
-    1: this job's share of the cores (``cores / sweep_jobs``), at most `MAX_FOLD_WORKERS`; else 1 (an
-    accelerator or a distributed run, whose folds each use the whole device or every process, or
-    ``threads`` above 1, which asks for one fold at a time on that many threads). On the project's 2-core
-    CPU two one-thread folds at once train 1.5x as fast as one fold on two threads.
+    1: this job's share of the cores (``cores / sweep_jobs``), at most `MAX_FOLD_WORKERS`, from which
+    `cross_validate` takes the number that finishes the folds left soonest
+    (`mmnet.tasks.parallel.quickest_workers`); else 1 (an accelerator or a distributed run, whose folds
+    each use the whole device or every process, or ``threads`` above 1, which asks for one fold at a time
+    on that many threads). On the project's 2-core CPU two one-thread folds at once train 1.5x as fast as
+    one fold on two threads.
 
     Raises:
         ValueError: for ``parallel_folds`` below 1, or above 1 with ``threads`` above 1 (a forked fold
