@@ -485,8 +485,9 @@ class TrainConfig:
     ``threads``: torch's intra-op threads of each of the run's processes (`mmnet.run.configure_threads`);
     null: the machine's cores shared among the jobs of a parallel sweep (``hydra/launcher=parallel``) and
     the folds that train at once. ``parallel_folds``: folds trained at once, each in a forked process
-    (`mmnet.run.fold_workers`); null: one per core of this job's share on a CPU (at most 5), 1 on an
-    accelerator or in a distributed run.
+    (`mmnet.run.fold_workers`); null: on a CPU, as many as finish the folds soonest on this job's share
+    of the cores (at most 5 cores; `mmnet.tasks.parallel.quickest_workers`), a fold starting beside
+    others only while no other job's tasks are runnable; 1 on an accelerator or in a distributed run.
     """
 
     task: TaskConfig = field(default_factory=TaskConfig)
