@@ -4,7 +4,7 @@ Each run is a separate process (as a user's would be; forked from a server that 
 `tests.processes`), killed with SIGKILL at one point: in the middle of a training epoch, between two
 epochs, between the first epoch's ``best.ckpt`` and its ``last.ckpt`` (a fresh restart beside a stale
 best), while testing the selected checkpoint, between two folds. Its folds train at once in forked
-processes (the default on a CPU of two cores or more), which die with it. The rerun must then give
+processes (``parallel_folds=2``), which die with it. The rerun must then give
 ``results.json``, every ``metrics.json`` and every ``predictions.pt`` identical to an uninterrupted
 run's: same batches, same dropout draws, same checkpoint selection.
 """
@@ -121,6 +121,7 @@ def setup(tiny_root, tmp_path_factory):
         "model.haptic.dropout=0.5",
         "behavior=hold",
         "cv.folds=[0,1]",
+        "parallel_folds=2",  # at once even beside another test worker, which the default would wait for
     ]
     assert _run("none", tmp / "uninterrupted", overrides) == 0
     return tmp, overrides, _outputs(tmp / "uninterrupted")
