@@ -31,6 +31,7 @@ import math
 from collections.abc import Sequence
 
 import torch
+from scipy.fft import next_fast_len
 from torch import nn
 from torch.nn import functional as F
 
@@ -240,22 +241,6 @@ def _pool(size: tuple[int, int], kernel: tuple[int, int], stride: tuple[int, int
     return nn.MaxPool2d(window, stride), out
 
 
-def _fft_length(n: int) -> int:
-    """The smallest ``2^a 3^b 5^c >= n``: a length the FFT transforms fast."""
-    best = 1 << (n - 1).bit_length()
-    power3 = 1
-    while power3 < best:
-        power5 = power3
-        while power5 < best:
-            length = power5
-            while length < n:
-                length *= 2
-            best = min(best, length)
-            power5 *= 5
-        power3 *= 3
-    return best
-
-
 def fft_correlate2d(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None) -> torch.Tensor:
     """``F.conv2d(x, weight, bias)`` (stride 1, no padding: a 'valid' cross-correlation) computed with
     real 2-D FFTs, for a few input channels and a large kernel.
@@ -274,7 +259,7 @@ def fft_correlate2d(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | 
         ``[B, C_out, H - kh + 1, W - kw + 1]``.
     """
     (height, width), (kh, kw) = x.shape[-2:], weight.shape[-2:]
-    size = (_fft_length(height), _fft_length(width))
+    size = (next_fast_len(height, real=True), next_fast_len(width, real=True))  # 2^a 3^b 5^c lengths
     spectra = torch.fft.rfft2(x, s=size)  # [B, C_in, h, w']
     filters = torch.fft.rfft2(weight, s=size).conj()  # correlation: the kernel's conjugate spectrum
     product = sum(spectra[:, None, i] * filters[None, :, i] for i in range(x.shape[1]))

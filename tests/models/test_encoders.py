@@ -9,12 +9,12 @@ import pytest
 import torch
 from torch.nn import functional as F
 
+import mmnet.models.encoders
 from mmnet.models.encoders import (
     TTGRU,
     AudioCNN,
     HapticCNN,
     VisionTTGRU,
-    _fft_length,
     _SameConv2d,
     fft_correlate2d,
 )
@@ -311,17 +311,21 @@ def test_the_fft_correlation_is_the_direct_convolution(batch, channels, size, ke
     torch.testing.assert_close(single, direct.float(), rtol=1e-4, atol=1e-4)
 
 
-def test_fft_lengths_are_the_smallest_products_of_2_3_and_5_not_below_n():
-    smooth = [n for n in range(1, 400) if _is_5_smooth(n)]
-    for n in range(1, 400):
-        assert _fft_length(n) == min(m for m in [*smooth, 400, 405] if m >= n)
+def test_the_first_audio_convolution_trains_by_fft_and_infers_directly(monkeypatch):
+    calls = []
 
+    def counted(*args):
+        calls.append(torch.is_grad_enabled())
+        return fft_correlate2d(*args)
 
-def _is_5_smooth(n: int) -> bool:
-    for p in (2, 3, 5):
-        while n % p == 0:
-            n //= p
-    return n == 1
+    monkeypatch.setattr(mmnet.models.encoders, "fft_correlate2d", counted)
+    encoder = AudioCNN((2, 60, 40))
+    x = torch.randn(2, 2, 60, 40)
+    encoder(x).sum().backward()
+    assert calls == [True]  # the first convolution only, while autograd records
+    with torch.no_grad():
+        encoder(x)
+    assert calls == [True]  # inference convolves directly
 
 
 def test_an_unknown_convolution_way_is_refused():
