@@ -126,7 +126,8 @@ def make_trainer(cfg: DictConfig, fold_dir: Path, monitor: str | None, mode: str
         deterministic=t.deterministic,
         gradient_clip_val=t.gradient_clip_val,
         log_every_n_steps=t.log_every_n_steps,
-        limit_train_batches=t.limit_train_batches,
+        # None is Lightning's 1.0 without its note, printed for every fold, that all batches are used
+        limit_train_batches=None if t.limit_train_batches == 1.0 else t.limit_train_batches,
         limit_val_batches=None if monitor is not None else 0,
         num_sanity_val_steps=None if monitor is not None else 0,
         callbacks=callbacks,
