@@ -17,13 +17,15 @@ and fold 0, it times, as medians over ``--repeats`` runs after one warm-up:
   vision TT-GRU's frames encoded once for every cut), against the truncations of a batch stacked into
   one pass and against one pass per truncation through the whole vision encoder;
 - writing one checkpoint;
+- with ``--compile``, each encoder's forward and backward under ``torch.compile`` (inductor, a fresh
+  cache, so its compile time is what a new process pays) as a peer, with that compile time;
 
 then one real fold (`mmnet.tasks.trainer.fit_and_select` and the test predictions, into a temporary
 folder), and prints each piece's estimated share of that fold (a training step times the epochs' steps,
 a validation pass per epoch plus the sanity check, ...). The rest is what Lightning, TensorBoard and
 start-up cost around them.
 
-    python bench/train_step.py [--threads N] [--repeats 10] [--no-fold] [OVERRIDE ...]
+    python bench/train_step.py [--threads N] [--repeats 10] [--no-fold] [--compile] [OVERRIDE ...]
 
 Overrides are the train config's (``behavior=drop``, ``model=audio``, ``data.batch_size=10``).
 """
@@ -31,6 +33,7 @@ Overrides are the train config's (``behavior=drop``, ``model=audio``, ``data.bat
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import tempfile
 import time
@@ -58,6 +61,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     parser.add_argument("--repeats", type=int, default=10, help="timed runs per piece; the median is shown")
     parser.add_argument("--no-fold", action="store_true", help="skip the real fold (the peer)")
+    parser.add_argument(
+        "--compile", action="store_true", help="also time each encoder under torch.compile (minutes)"
+    )
     parser.add_argument("overrides", nargs="*", help="train config overrides")
     args = parser.parse_args(argv)
     if args.repeats < 1:
@@ -96,6 +102,24 @@ def _step(task: CategorizeTask, optimizer: torch.optim.Optimizer, batch: dict, b
         loss = F.cross_entropy(task(batch), batch["label"])
     loss.backward()
     optimizer.step()
+
+
+def _compiled_encoders(
+    task: CategorizeTask, batch: dict, modalities: list[str], repeats: int
+) -> dict[str, tuple[float, float]]:
+    """Per modality, the seconds ``torch.compile`` of its encoder took to compile (its first forward and
+    backward, in a fresh inductor cache) and the median seconds of a forward and backward after."""
+    timings = {}
+    with tempfile.TemporaryDirectory() as cache:
+        os.environ["TORCHINDUCTOR_CACHE_DIR"] = cache  # inductor reads it at each cache lookup
+        for m in modalities:
+            encoder = torch.compile(task.model.encoders[m])
+            compile_s, _ = once(lambda e=encoder, x=batch[m]: e(x).sum().backward())
+            timings[m] = (
+                compile_s,
+                median_seconds(lambda e=encoder, x=batch[m]: e(x).sum().backward(), repeats),
+            )
+    return timings
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -141,6 +165,9 @@ def main(argv: list[str] | None = None) -> None:
                 None,
             )
         )
+    compiled = _compiled_encoders(task, batch, modalities, args.repeats) if args.compile else {}
+    for m, (compile_s, seconds) in compiled.items():
+        rows.append((f"  {m} encoder under torch.compile (peer; compiling {compile_s:.0f} s)", seconds, None))
     loop = torch.optim.Adam(task.parameters(), lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay)
     step32 = median_seconds(lambda: _step(task, optimizer, batch, bf16=False), args.repeats)
     # the peer of the convolutions that train by FFT or channels-last (mmnet.models.encoders._SameConv2d)
@@ -237,6 +264,9 @@ def main(argv: list[str] | None = None) -> None:
             f"{step_default_layout / step32:.2f}x"
         )
     print(f"Adam step alone, loop / fused: {adam_loop / adam_fused:.2f}x")
+    for m, (_, seconds) in compiled.items():
+        eager = next(each for name, each, _ in rows if name == f"{m} encoder forward+backward")
+        print(f"{m} encoder forward+backward, torch.compile / eager: {seconds / eager:.2f}x")
     print(f"predictions over time, stacked / one pass per truncation: {stacked_s / predict_s:.2f}x")
     print(f"predictions over time, no shared vision prefix / shared: {unshared_s / predict_s:.2f}x")
     if fold_s:
