@@ -11,7 +11,7 @@ import soundfile
 
 from mmnet.data.cy101.behaviors import behavior
 from mmnet.data.cy101.layout import read_torques
-from mmnet.data.cy101.synth.generate import ExploreSettings, cy101_object_names, generate
+from mmnet.data.cy101.synth.generate import ExploreSettings, _write_table, cy101_object_names, generate
 from mmnet.data.cy101.synth.motion import simulate
 from mmnet.data.cy101.synth.objects import PROTOTYPES, draw_object
 from mmnet.data.synth.__main__ import main as synth_main
@@ -61,6 +61,16 @@ def test_same_seed_same_bytes_and_behaviors_generate_independently(tiny_root, tm
         other, ExploreSettings(**{**TINY.__dict__, "seed": 1}), [behavior("tap")], workers=1, progress=False
     )
     assert _tree_digest(other, "**/tap/**/*") != _tree_digest(tiny_root, "**/tap/**/*")
+
+
+def test_tables_are_written_as_cy101_writes_them(tmp_path):
+    """A line per sample: the integer ns stamp, then each value to 5 decimals, tab-separated."""
+    path = tmp_path / "ttrq0.txt"
+    stamps = np.array([1_382_000_000_000_000_000, 1_382_000_000_002_000_123])
+    _write_table(path, stamps, np.array([[0.1, -2.5], [3.14159265, 0.0]], np.float32))
+    assert path.read_text() == (
+        "1382000000000000000\t0.10000\t-2.50000\n1382000000002000123\t3.14159\t0.00000\n"
+    )
 
 
 def test_manifest_records_completed_behaviors_and_refuses_other_settings(tiny_root, tmp_path):

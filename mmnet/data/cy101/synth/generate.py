@@ -147,7 +147,7 @@ def write_recording(job: _Job) -> str:
 
 def _write_table(path: Path, stamps: np.ndarray, values: np.ndarray) -> None:
     """Write CY101's tab-separated table: a line per sample, its ns time stamp then ``values`` ``[n, k]``
-    to 5 decimals. One format string per line (6x faster than formatting each number with ``np.char``)."""
+    to 5 decimals. One format string per line (5x faster than formatting each number with ``np.char``)."""
     line = "%d" + "\t%.5f" * values.shape[1] + "\n"
     rows = zip(stamps.tolist(), values.astype(np.float64).tolist(), strict=True)
     path.write_text("".join([line % (stamp, *row) for stamp, row in rows]))
