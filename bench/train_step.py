@@ -14,8 +14,9 @@ and fold 0, it times, as medians over ``--repeats`` runs after one warm-up:
   the step);
 - one pass over the validation objects (eval mode, no gradient);
 - the test predictions over interaction time (``eval.time_steps`` truncations, one pass each, the
-  vision TT-GRU's frames encoded once for every cut), against the truncations of a batch stacked into
-  one pass and against one pass per truncation through the whole vision encoder;
+  vision TT-GRU's frames and the audio CNN's first convolution computed once for every cut), against
+  the truncations of a batch stacked into one pass and against one pass per truncation through the
+  whole encoders;
 - writing one checkpoint;
 - with ``--compile``, each encoder's forward and backward under ``torch.compile`` (inductor, a fresh
   cache, so its compile time is what a new process pays) as a peer, with that compile time;
@@ -220,7 +221,7 @@ def main(argv: list[str] | None = None) -> None:
         for b in test_loader:
             task.probabilities(b, fractions, max_rows=len(fractions) * len(b["label"]))
 
-    def predict_unshared() -> None:  # the peer: each cut's frames through the whole vision encoder
+    def predict_unshared() -> None:  # the peer: each cut through the whole encoders
         with torch.no_grad():
             for b in test_loader:
                 for f in fractions:
@@ -231,7 +232,7 @@ def main(argv: list[str] | None = None) -> None:
     unshared_s = median_seconds(predict_unshared, max(1, args.repeats // 5))
     rows.append((f"test predictions over time, {len(fractions)} truncations", predict_s, predict_s))
     rows.append(("  the same, the truncations stacked in one pass (peer)", stacked_s, None))
-    rows.append(("  the same, no vision prefix shared among the cuts (peer)", unshared_s, None))
+    rows.append(("  the same, no encoder work shared among the cuts (peer)", unshared_s, None))
     with tempfile.TemporaryDirectory() as tmp:
         save_s = median_seconds(lambda: torch.save(task.state_dict(), Path(tmp) / "x.ckpt"), args.repeats)
     rows.append(("checkpoint write", save_s, save_s * 2 * epochs))
@@ -268,7 +269,7 @@ def main(argv: list[str] | None = None) -> None:
         eager = next(each for name, each, _ in rows if name == f"{m} encoder forward+backward")
         print(f"{m} encoder forward+backward, torch.compile / eager: {seconds / eager:.2f}x")
     print(f"predictions over time, stacked / one pass per truncation: {stacked_s / predict_s:.2f}x")
-    print(f"predictions over time, no shared vision prefix / shared: {unshared_s / predict_s:.2f}x")
+    print(f"predictions over time, no encoder work shared / shared: {unshared_s / predict_s:.2f}x")
     if fold_s:
         accounted = sum(p for _, _, p in rows if p is not None)
         print(f"one real fold (fit, select, test, predictions): {fold_s:.1f} s")

@@ -304,6 +304,37 @@ class _SameConv2d(nn.Conv2d):
             return fft_correlate2d(padded, self.weight, self.bias)
         return super().forward(padded.contiguous(memory_format=torch.channels_last))
 
+    def truncated(self, x: torch.Tensor, keeps: Sequence[int]) -> list[torch.Tensor]:
+        """``forward`` of ``x`` ``[B, C, T, W]`` with its rows from each ``k`` of ``keeps`` on set to zero
+        (``1 <= k <= T``; time on axis 2): one output ``[B, C_out, T, W]`` per ``k``.
+
+        The whole input is convolved once: a cut changes only the outputs whose window reaches row ``k``
+        (the ``kt - 1`` rows around it, convolved again from the cut input), and beyond them the window
+        holds only zeros, so the output is the bias. The same values as ``forward`` of each cut input up
+        to float rounding (the anytime estimates of
+        `mmnet.tasks.categorize.task.CategorizeTask.probabilities`)."""
+        rows = x.shape[2]
+        bad = [k for k in keeps if not 1 <= int(k) <= rows]
+        if bad:
+            raise ValueError(f"keeps must lie in [1, {rows}] (the rows of x), got {bad}")
+        whole = self(x)
+        padded = F.pad(x, self.same)
+        before, after = self.same[2], self.same[3]  # padding rows above and below
+        window = self.kernel_size[0]
+        cuts = []
+        for k in keeps:
+            if k == rows:
+                cuts.append(whole)
+                continue
+            first, last = max(0, k - after), min(rows, k + before)  # the outputs whose window holds row k
+            band = padded[:, :, first : last + window - 1].clone()
+            band[:, :, k + before - first :] = 0  # input row k is padded row k + before
+            out = whole.clone()
+            out[:, :, first:last] = F.conv2d(band, self.weight, self.bias)
+            out[:, :, last:] = self.bias[:, None, None]
+            cuts.append(out)
+        return cuts
+
 
 def _check_shape(name: str, x: torch.Tensor, shape: tuple[int, ...]) -> None:
     if x.ndim != len(shape) + 1 or tuple(x.shape[1:]) != shape or not x.is_floating_point():
@@ -349,6 +380,12 @@ class AudioCNN(nn.Module):
         """``[B, 2, F, Ta]`` -> the first convolution's input ``[B, 2, Ta, F]`` (time on axis 2)."""
         _check_shape("audio", x, self.input_shape)
         return x.transpose(2, 3)
+
+    def truncated(self, x: torch.Tensor, keeps: Sequence[int]) -> torch.Tensor:
+        """Args: x: ``[B, 2, F, Ta]``; keeps: time steps kept, each in ``[1, Ta]``. Returns:
+        ``[len(keeps), B, 256]``, `forward` of ``x`` with the steps from each ``k`` on set to zero (the
+        first convolution of the whole input shared by every cut: `_SameConv2d.truncated`)."""
+        return torch.stack([self.head(y) for y in self.conv1.truncated(self.image(x), keeps)])
 
     def head(self, y: torch.Tensor) -> torch.Tensor:
         """Everything after the first convolution: its output ``[B, 20, Ta, F]`` -> ``[B, 256]``."""

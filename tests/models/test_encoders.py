@@ -119,6 +119,32 @@ def test_ttgru_truncated_gives_forward_of_every_cut_input():
         gru.truncated(x, [8])
 
 
+@pytest.mark.parametrize("kernel", [(57, 6), (20, 5)])  # the audio and the haptic CNN's (odd, even rows)
+def test_same_conv_truncated_gives_forward_of_every_cut_input(kernel):
+    conv = _SameConv2d(2, 3, kernel).double().eval()
+    x = torch.randn(2, 2, 70, 9, dtype=torch.float64, generator=torch.Generator().manual_seed(2))
+    keeps = [1, 5, 30, 69, 70]
+    with torch.no_grad():
+        got = conv.truncated(x, keeps)
+        for k, y in zip(keeps, got, strict=True):  # rows from k on zeroed, as the anytime truncation does
+            cut = torch.cat([x[:, :, :k], torch.zeros_like(x[:, :, k:])], dim=2)
+            torch.testing.assert_close(y, conv(cut), atol=1e-12, rtol=0)
+    assert not torch.allclose(got[1], got[3])  # the cuts differ
+    with pytest.raises(ValueError, match=r"keeps must lie in \[1, 70\]"):
+        conv.truncated(x, [0])
+
+
+def test_audio_cnn_truncated_gives_forward_of_every_cut_input():
+    cnn = AudioCNN((2, 60, 100)).double().eval()
+    x = torch.randn(3, 2, 60, 100, dtype=torch.float64, generator=torch.Generator().manual_seed(3))
+    keeps = [10, 37, 100]
+    with torch.no_grad():
+        expected = [cnn(torch.cat([x[..., :k], torch.zeros_like(x[..., k:])], dim=-1)) for k in keeps]
+        got = cnn.truncated(x, keeps)
+    assert got.shape == (len(keeps), 3, cnn.out_features)
+    torch.testing.assert_close(got, torch.stack(expected), atol=1e-12, rtol=0)
+
+
 def test_ttgru_rejects_a_wrong_input_width():
     with pytest.raises(ValueError, match=r"\[B, T >= 1, 24\]"):
         TTGRU(**SMALL)(torch.randn(2, 3, 25))

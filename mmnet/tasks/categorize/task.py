@@ -17,6 +17,11 @@ from mmnet.tasks.base import BaseTask
 MODALITIES = ("vision", "audio", "haptic")
 
 
+def time_steps(name: str, x: torch.Tensor) -> int:
+    """The steps of a modality's batch on its time axis: vision's ``T`` (axis 1), the last axis else."""
+    return x.shape[1] if name == "vision" else x.shape[-1]
+
+
 def truncate(batch: dict, fraction: float) -> dict:
     """Keep the first ``fraction`` of every stream's time axis (the last axis but vision's ``T``).
 
@@ -30,8 +35,7 @@ def truncate(batch: dict, fraction: float) -> dict:
         if name not in batch:
             continue
         x = batch[name]
-        axis = 1 if name == "vision" else x.ndim - 1
-        length = x.shape[axis]
+        length = time_steps(name, x)
         keep = kept_steps(fraction, length)
         if keep >= length:
             continue
@@ -137,14 +141,16 @@ class CategorizeTask(BaseTask):
     def _one_pass_per_fraction(
         self, batch: dict, fractions: Sequence[float], modalities: Sequence[str] | None
     ) -> torch.Tensor:
-        """``[len(fractions), B, n_classes]``; the vision TT-GRU encodes every fraction's cut at once
-        (`VisionTTGRU.truncated`, which repeats the last kept frame as `truncate` does)."""
+        """``[len(fractions), B, n_classes]``; the encoders that can encode every fraction's cut at once
+        do so, with `truncate`'s cuts: the vision TT-GRU (`VisionTTGRU.truncated`, the frames' input map
+        and the kept frames' states shared) and the audio CNN (`AudioCNN.truncated`, its first
+        convolution shared)."""
         used = self.model.modalities if modalities is None else modalities
         shared = {}
-        if "vision" in used and "vision" in batch and "vision" in self.model.encoders:
-            length = batch["vision"].shape[1]
-            keeps = [kept_steps(f, length) for f in fractions]
-            shared["vision"] = self.model.encoders["vision"].truncated(batch["vision"], keeps)
+        for m in used:
+            if m in batch and m in self.model.encoders and hasattr(self.model.encoders[m], "truncated"):
+                keeps = [kept_steps(f, time_steps(m, batch[m])) for f in fractions]
+                shared[m] = self.model.encoders[m].truncated(batch[m], keeps)
         rest = {m: v for m, v in batch.items() if m not in shared}
         probs = []
         for k, f in enumerate(fractions):

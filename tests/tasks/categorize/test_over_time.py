@@ -46,17 +46,18 @@ def test_one_stacked_pass_gives_one_pass_per_truncation(fusion_batch):
     assert not torch.allclose(one_by_one[:, 0], one_by_one[:, -1])  # the truncations differ
 
 
-def test_one_pass_per_truncation_runs_the_vision_encoder_once_for_every_cut(fusion_batch):
+@pytest.mark.parametrize("modality", ["vision", "audio"])
+def test_one_pass_per_truncation_runs_the_encoder_once_for_every_cut(fusion_batch, modality):
     task, batch = fusion_batch
-    vision = task.model.encoders["vision"]
+    encoder = task.model.encoders[modality]
     whole, cuts = [], []
-    forward, truncated = vision.forward, vision.truncated
-    vision.forward = lambda x: whole.append(x) or forward(x)
-    vision.truncated = lambda x, keeps: cuts.append(keeps) or truncated(x, keeps)
+    forward, truncated = encoder.forward, encoder.truncated
+    encoder.forward = lambda x: whole.append(x) or forward(x)
+    encoder.truncated = lambda x, keeps: cuts.append(keeps) or truncated(x, keeps)
     try:
         task.probabilities(batch, FRACTIONS)
     finally:
-        del vision.forward, vision.truncated
+        del encoder.forward, encoder.truncated
     assert not whole and len(cuts) == 1 and len(cuts[0]) == len(FRACTIONS)
 
 
