@@ -111,15 +111,20 @@ def _compiled_encoders(
     """Per modality, the seconds ``torch.compile`` of its encoder took to compile (its first forward and
     backward, in a fresh inductor cache) and the median seconds of a forward and backward after."""
     timings = {}
+    before = os.environ.get("TORCHINDUCTOR_CACHE_DIR")
     with tempfile.TemporaryDirectory() as cache:
         os.environ["TORCHINDUCTOR_CACHE_DIR"] = cache  # inductor reads it at each cache lookup
-        for m in modalities:
-            encoder = torch.compile(task.model.encoders[m])
-            compile_s, _ = once(lambda e=encoder, x=batch[m]: e(x).sum().backward())
-            timings[m] = (
-                compile_s,
-                median_seconds(lambda e=encoder, x=batch[m]: e(x).sum().backward(), repeats),
-            )
+        try:
+            for m in modalities:
+                encoder = torch.compile(task.model.encoders[m])
+                compile_s, _ = once(lambda e=encoder, x=batch[m]: e(x).sum().backward())
+                seconds = median_seconds(lambda e=encoder, x=batch[m]: e(x).sum().backward(), repeats)
+                timings[m] = compile_s, seconds
+        finally:  # not left pointing at the deleted folder
+            if before is None:
+                os.environ.pop("TORCHINDUCTOR_CACHE_DIR", None)
+            else:
+                os.environ["TORCHINDUCTOR_CACHE_DIR"] = before
     return timings
 
 
