@@ -35,6 +35,7 @@ from scipy.fft import next_fast_len
 from torch import nn
 from torch.nn import functional as F
 
+from mmnet.models.gru import gru_states, gru_step
 from mmnet.models.tt import TTLinear, _positive_ints, factorize
 
 __all__ = ["TTGRU", "AudioCNN", "HapticCNN", "VisionTTGRU"]
@@ -103,23 +104,13 @@ class TTGRU(nn.Module):
     def sequence_from_gates(self, gates_x: torch.Tensor) -> torch.Tensor:
         """Args: gates_x: ``[B, T, 3H]``, the input map of each frame. Returns: ``[B, T, H]``, the state
         after each frame, from zeros."""
-        h = gates_x.new_zeros(gates_x.shape[0], self.hidden_size)
-        states = []
-        for t in range(gates_x.shape[1]):
-            h = self.step(gates_x[:, t], h)
-            states.append(h)
-        return torch.stack(states, dim=1)
+        return gru_states(gates_x, self.hidden_map.weight, self.hidden_map.bias)
 
     def step(self, gates_x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
         """One recurrence: ``gates_x`` ``[B, 3H]`` (the input map of one frame) and the state ``h`` ``[B, H]``
         before it give the state after it, ``[B, H]``. `sequence` is this over the frames, from zeros; a
         stream (`mmnet.predict.stream`) keeps ``h`` between calls."""
-        a_r, a_z, a_n = gates_x.chunk(3, dim=-1)
-        c_r, c_z, c_n = self.hidden_map(h).chunk(3, dim=-1)
-        r = torch.sigmoid(a_r + c_r)
-        z = torch.sigmoid(a_z + c_z)
-        n = torch.tanh(a_n + r * c_n)
-        return n + z * (h - n)
+        return gru_step(gates_x, self.hidden_map(h), h)[0]
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Args: x: ``[B, T, M]``. Returns: ``[B, H]``, the state after the last frame."""
