@@ -14,6 +14,7 @@ from collections.abc import Sequence
 
 import torch
 from torch import nn
+from torch.autograd.function import once_differentiable
 
 __all__ = ["TTLinear", "chain_orders", "factorize", "tt_chain_cost"]
 
@@ -183,13 +184,34 @@ class TTLinear(nn.Module):
         The running tensor is ``[B, L, r_left, N, r_right, R]``: ``L`` and ``R`` the input modes left and
         right of the contracted cores (not yet summed), ``N`` the output modes they have made (in order),
         ``r_left`` and ``r_right`` the ranks at the run's two ends.
+
+        Where the cores need gradients and ``x`` does not (TT-GRU's frames), the first two cores go
+        through :class:`_FirstTwoCores`, whose backward gives both cores' gradients from one product
+        with ``x``; the values are the same either way.
         """
-        b = x.shape[0]
-        m = self.in_factors
-        first = hi = self.order[0]
+        if len(self.order) > 1 and torch.is_grad_enabled() and not x.requires_grad:
+            first, second = self.cores[self.order[0]], self.cores[self.order[1]]
+            if first.requires_grad or second.requires_grad:
+                t = _FirstTwoCores.apply(x, first, second, self)
+                return self._contract_from(t, 2).reshape(x.shape[0], self.out_features)
+        return self._contract_from(self._first_step(x), 1).reshape(x.shape[0], self.out_features)
+
+    def _first_step(self, x: torch.Tensor) -> torch.Tensor:
+        """The running tensor after the first core of ``self.order``, from ``x`` ``[B, M]``."""
+        m, first = self.in_factors, self.order[0]
         left, right = math.prod(m[:first]), math.prod(m[first + 1 :])
-        t = torch.einsum("blmr,amnc->blancr", x.reshape(b, left, m[first], right), self.cores[first])
-        for k in self.order[1:]:
+        return torch.einsum(
+            "blmr,amnc->blancr", x.reshape(x.shape[0], left, m[first], right), self.cores[first]
+        )
+
+    def _contract_from(self, t: torch.Tensor, done: int, until: int | None = None) -> torch.Tensor:
+        """The running tensor after the first ``until`` cores of ``self.order`` (None: all), from ``t``,
+        the one after the first ``done``."""
+        m, b = self.in_factors, t.shape[0]
+        contracted = self.order[:done]
+        lo, hi = min(contracted), max(contracted)
+        left, right = math.prod(m[:lo]), math.prod(m[hi + 1 :])
+        for k in self.order[done:until]:
             core = self.cores[k]
             rank_in, _, n, rank_out = core.shape
             if k == hi + 1:
@@ -203,7 +225,7 @@ class TTLinear(nn.Module):
                 t = t.reshape(b, left, m[k], rank_out, t.shape[3], t.shape[4], right)
                 t = torch.einsum("bLmrNcR,amnr->bLanNcR", t, core)
                 t = t.reshape(b, left, rank_in, n * t.shape[4], t.shape[5], right)
-        return t.reshape(b, self.out_features)
+        return t
 
     def full_matrix(self) -> torch.Tensor:
         """The dense ``[M, N]`` matrix (for tests and inspection; the forward pass never builds it)."""
@@ -253,3 +275,44 @@ def factorize(n: int, d: int) -> list[int]:
 
     search(n, d, 1, [])
     return best
+
+
+class _FirstTwoCores(torch.autograd.Function):
+    """The running tensor after the first two cores of a :class:`TTLinear`'s order, for an input that
+    needs no gradient; the forward is the layer's own two steps.
+
+    With ``lo`` and ``hi = lo + 1`` the two cores, ``x`` read as ``[B, L, m_lo, m_hi, R]`` and ``g`` the
+    gradient of the running tensor ``[B, L, a, n_lo, n_hi, c, R]``, both cores' gradients come from
+    ``Y = sum over B, L, R of x * g``, ``[m_lo, m_hi, a, n_lo, n_hi, c]`` (one product over the rows)::
+
+        dG_lo[a, m, i, s] = sum over M, j, c of G_hi[s, M, j, c] * Y[m, M, a, i, j, c]
+        dG_hi[s, M, j, c] = sum over m, a, i of G_lo[a, m, i, s] * Y[m, M, a, i, j, c]
+
+    Autograd instead takes the gradient of the tensor between the two steps (12 times the input's size
+    at TT-GRU's CPU shapes, written and then reordered) and multiplies it by the input: twice the time.
+    """
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, first: torch.Tensor, second: torch.Tensor, layer: TTLinear):
+        ctx.save_for_backward(x, first, second)
+        ctx.layer = layer
+        return layer._contract_from(layer._first_step(x), 1, 2)
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad: torch.Tensor):
+        x, first, second = ctx.saved_tensors
+        layer = ctx.layer
+        lo, hi = sorted(layer.order[:2])
+        m = layer.in_factors
+        core_lo, core_hi = (first, second) if layer.order[0] == lo else (second, first)
+        a, _, n_lo, _ = core_lo.shape
+        _, _, n_hi, c = core_hi.shape
+        b, left, right = x.shape[0], math.prod(m[:lo]), math.prod(m[hi + 1 :])
+        x5 = x.reshape(b, left, m[lo], m[hi], right)
+        g = grad.reshape(b, left, a, n_lo, n_hi, c, right)
+        y = torch.einsum("blmMR,blaijcR->mMaijc", x5, g)
+        grad_lo = torch.einsum("sMjc,mMaijc->amis", core_hi, y)
+        grad_hi = torch.einsum("amis,mMaijc->sMjc", core_lo, y)
+        grad_first, grad_second = (grad_lo, grad_hi) if layer.order[0] == lo else (grad_hi, grad_lo)
+        return None, grad_first, grad_second, None

@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 import torch
 
+import mmnet.models.tt
 from mmnet.models.tt import TTLinear, chain_orders, factorize, tt_chain_cost
 
 SHAPES = [
@@ -30,6 +31,38 @@ def test_forward_equals_materialised_matrix_in_every_order(ins, outs, ranks):
     for order in chain_orders(len(ins)):
         layer.order = order
         torch.testing.assert_close(layer(x), expected, rtol=0, atol=1e-10, msg=f"order {order}")
+
+
+@pytest.mark.parametrize(("ins", "outs", "ranks"), [s for s in SHAPES if len(s[0]) > 1])
+def test_core_gradients_from_an_input_without_gradient_are_the_dense_matrixs_in_every_order(ins, outs, ranks):
+    """The first two cores' written backward (`_FirstTwoCores`) against autograd through the dense matrix."""
+    torch.manual_seed(5)
+    layer = TTLinear(ins, outs, ranks).double()
+    x = torch.randn(4, math.prod(ins), dtype=torch.float64)
+    upstream = torch.randn(4, math.prod(outs), dtype=torch.float64)
+    expected = torch.autograd.grad(
+        ((x @ layer.full_matrix() + layer.bias) * upstream).sum(), list(layer.cores)
+    )
+    for order in chain_orders(len(ins)):
+        layer.order = order
+        got = torch.autograd.grad((layer(x) * upstream).sum(), list(layer.cores))
+        for k, (g, e) in enumerate(zip(got, expected, strict=True)):
+            torch.testing.assert_close(g, e, rtol=0, atol=1e-10, msg=f"order {order}, core {k}")
+
+
+def test_the_written_backward_serves_inputs_without_gradient_with_the_same_values(monkeypatch):
+    torch.manual_seed(6)
+    layer = TTLinear([6, 6, 30, 30], [12, 4, 4, 4], [1, 4, 4, 4, 1])
+    x = torch.randn(5, 32400)
+    with torch.no_grad():
+        expected = layer(x)
+    calls = []
+    apply = mmnet.models.tt._FirstTwoCores.apply
+    monkeypatch.setattr(mmnet.models.tt._FirstTwoCores, "apply", lambda *a: calls.append(1) or apply(*a))
+    assert torch.equal(layer(x), expected) and len(calls) == 1
+    x.requires_grad_()  # an input that needs its gradient goes through autograd's steps
+    layer(x).sum().backward()
+    assert len(calls) == 1 and x.grad is not None
 
 
 def test_full_matrix_entry_is_the_product_of_core_slices():
