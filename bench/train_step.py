@@ -11,10 +11,13 @@ and fold 0, it times, as medians over ``--repeats`` runs after one warm-up:
   in float32 and under bfloat16 autocast, with the tasks' fused
   Adam against the per-parameter loop (and the Adam step alone, both ways), and with the convolutions
   that train by FFT or channels-last computed directly in the default layout (the audio encoder and
-  the step);
+  the step), and with the TT-GRU's recurrence and its input map's first two cores differentiated
+  by autograd instead of their written backwards (`mmnet.models.gru`, `mmnet.models.tt`; the vision
+  encoder and the step);
 - one pass over the validation objects (eval mode, no gradient);
 - the test predictions over interaction time (``eval.time_steps`` truncations, one pass each, the
-  vision TT-GRU's frames and the audio CNN's first convolution computed once for every cut), against
+  vision TT-GRU's frames and the audio CNN's first convolution computed once for every cut, the
+  haptic CNN's cuts in one batch), against
   the truncations of a batch stacked into one pass and against one pass per truncation through the
   whole encoders;
 - writing one checkpoint;
@@ -34,6 +37,7 @@ Overrides are the train config's (``behavior=drop``, ``model=audio``, ``data.bat
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import statistics
 import tempfile
@@ -47,6 +51,8 @@ import torch.nn.functional as F
 from hydra import compose, initialize_config_dir
 
 import mmnet.config  # noqa: F401  (registers the schemas)
+import mmnet.models.gru
+import mmnet.models.tt
 from mmnet.data.cy101.datamodule import ExplorationDataModule
 from mmnet.data.cy101.prepare import fold_features, load_features
 from mmnet.tasks.allocator import reuse_freed_memory
@@ -103,6 +109,30 @@ def _step(task: CategorizeTask, optimizer: torch.optim.Optimizer, batch: dict, b
         loss = F.cross_entropy(task(batch), batch["label"])
     loss.backward()
     optimizer.step()
+
+
+@contextlib.contextmanager
+def _autograd_backwards():
+    """The peer of the written backwards: the GRU recurrence step by step and the first two TT cores
+    through autograd, with the same forward operations."""
+
+    def recurrence(gates_x, weight, bias):
+        h = gates_x.new_zeros(gates_x.shape[0], weight.shape[1])
+        states = []
+        for t in range(gates_x.shape[1]):
+            h = mmnet.models.gru.gru_step(gates_x[:, t], F.linear(h, weight, bias), h)[0]
+            states.append(h)
+        return torch.stack(states, dim=1)
+
+    def first_two_cores(x, first, second, layer):
+        return layer._contract_from(layer._first_step(x), 1, 2)
+
+    written = mmnet.models.gru._Recurrence.apply, mmnet.models.tt._FirstTwoCores.apply
+    mmnet.models.gru._Recurrence.apply, mmnet.models.tt._FirstTwoCores.apply = recurrence, first_two_cores
+    try:
+        yield
+    finally:
+        mmnet.models.gru._Recurrence.apply, mmnet.models.tt._FirstTwoCores.apply = written
 
 
 def _compiled_encoders(
@@ -188,6 +218,12 @@ def main(argv: list[str] | None = None) -> None:
     step_default_layout = median_seconds(lambda: _step(task, optimizer, batch, bf16=False), args.repeats)
     for m, way in faster.items():
         m.with_grad = way
+    autograd_vision, step_autograd = None, None
+    if "vision" in modalities:
+        with _autograd_backwards():
+            vision = task.model.encoders["vision"]
+            autograd_vision = median_seconds(lambda: vision(batch["vision"]).sum().backward(), args.repeats)
+            step_autograd = median_seconds(lambda: _step(task, optimizer, batch, bf16=False), args.repeats)
     step_loop = median_seconds(lambda: _step(task, loop, batch, bf16=False), args.repeats)
     step16 = median_seconds(lambda: _step(task, optimizer, batch, bf16=True), args.repeats)
     for p in task.parameters():
@@ -200,6 +236,9 @@ def main(argv: list[str] | None = None) -> None:
         rows.append((f"  {name} encoder forward+backward, direct NCHW convolutions (peer)", seconds, None))
     if default_layout:
         rows.append(("  the step, every convolution direct NCHW (peer)", step_default_layout, None))
+    if step_autograd is not None:
+        rows.append(("  vision encoder fwd+bwd, all by autograd (peer)", autograd_vision, None))
+        rows.append(("  the step, the vision encoder all by autograd (peer)", step_autograd, None))
     rows.append(("  the same with the per-parameter Adam loop (peer)", step_loop, None))
     rows.append(("  Adam step alone, fused", adam_fused, None))
     rows.append(("  Adam step alone, per-parameter loop (peer)", adam_loop, None))
@@ -264,6 +303,16 @@ def main(argv: list[str] | None = None) -> None:
         f"{step_default_allocator / step32:.2f}x"
     )
     print(f"training step, Adam loop / fused: {step_loop / step32:.2f}x")
+    if step_autograd is not None:
+        vision_s = next(each for name, each, _ in rows if name == "vision encoder forward+backward")
+        print(
+            "vision encoder forward+backward, all by autograd / written backwards: "
+            f"{autograd_vision / vision_s:.2f}x"
+        )
+        print(
+            "training step, the vision encoder all by autograd / written backwards: "
+            f"{step_autograd / step32:.2f}x"
+        )
     if default_layout:
         print(
             "training step, every convolution direct NCHW / FFT and channels-last: "

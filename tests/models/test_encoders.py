@@ -145,6 +145,20 @@ def test_audio_cnn_truncated_gives_forward_of_every_cut_input():
     torch.testing.assert_close(got, torch.stack(expected), atol=1e-12, rtol=0)
 
 
+def test_haptic_cnn_truncated_gives_forward_of_every_cut_input():
+    cnn = HapticCNN((7, 100)).double().eval()
+    x = torch.randn(3, 7, 100, dtype=torch.float64, generator=torch.Generator().manual_seed(4))
+    keeps = [1, 37, 100]
+    with torch.no_grad():
+        expected = [cnn(torch.cat([x[..., :k], torch.zeros_like(x[..., k:])], dim=-1)) for k in keeps]
+        got = cnn.truncated(x, keeps)
+    assert got.shape == (len(keeps), 3, cnn.out_features)
+    torch.testing.assert_close(got, torch.stack(expected), atol=1e-12, rtol=0)
+    assert not torch.allclose(got[0], got[1])  # the cuts differ
+    with pytest.raises(ValueError, match=r"keeps must lie in \[1, 100\]"):
+        cnn.truncated(x, [0, 101])
+
+
 def test_ttgru_rejects_a_wrong_input_width():
     with pytest.raises(ValueError, match=r"\[B, T >= 1, 24\]"):
         TTGRU(**SMALL)(torch.randn(2, 3, 25))

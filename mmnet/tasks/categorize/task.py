@@ -143,8 +143,8 @@ class CategorizeTask(BaseTask):
     ) -> torch.Tensor:
         """``[len(fractions), B, n_classes]``; the encoders that can encode every fraction's cut at once
         do so, with `truncate`'s cuts: the vision TT-GRU (`VisionTTGRU.truncated`, the frames' input map
-        and the kept frames' states shared) and the audio CNN (`AudioCNN.truncated`, its first
-        convolution shared)."""
+        and the kept frames' states shared), the audio CNN (`AudioCNN.truncated`, its first
+        convolution shared) and the haptic CNN (`HapticCNN.truncated`, the cuts in one batch)."""
         used = self.model.modalities if modalities is None else modalities
         shared = {}
         for m in used:

@@ -46,19 +46,28 @@ def test_one_stacked_pass_gives_one_pass_per_truncation(fusion_batch):
     assert not torch.allclose(one_by_one[:, 0], one_by_one[:, -1])  # the truncations differ
 
 
-@pytest.mark.parametrize("modality", ["vision", "audio"])
+@pytest.mark.parametrize("modality", ["vision", "audio", "haptic"])
 def test_one_pass_per_truncation_runs_the_encoder_once_for_every_cut(fusion_batch, modality):
     task, batch = fusion_batch
     encoder = task.model.encoders[modality]
-    whole, cuts = [], []
+    outside, cuts, inside = [], [], []  # forward's calls from the task itself, truncated's calls
     forward, truncated = encoder.forward, encoder.truncated
-    encoder.forward = lambda x: whole.append(x) or forward(x)
-    encoder.truncated = lambda x, keeps: cuts.append(keeps) or truncated(x, keeps)
+
+    def counted_truncated(x, keeps):
+        cuts.append(keeps)
+        inside.append(True)
+        try:
+            return truncated(x, keeps)
+        finally:
+            inside.pop()
+
+    encoder.forward = lambda x: (None if inside else outside.append(x)) or forward(x)
+    encoder.truncated = counted_truncated
     try:
         task.probabilities(batch, FRACTIONS)
     finally:
         del encoder.forward, encoder.truncated
-    assert not whole and len(cuts) == 1 and len(cuts[0]) == len(FRACTIONS)
+    assert not outside and len(cuts) == 1 and len(cuts[0]) == len(FRACTIONS)
 
 
 def test_bfloat16_autocast_keeps_the_float32_predictions(fusion_batch):
