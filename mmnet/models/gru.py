@@ -22,6 +22,8 @@ import torch
 from torch.autograd.function import once_differentiable
 from torch.nn import functional as F
 
+from mmnet.models.autocast import autocast_like, autocast_state
+
 __all__ = ["gru_states", "gru_step"]
 
 
@@ -101,11 +103,17 @@ class _Recurrence(torch.autograd.Function):
             states.append(h)
         ctx.save_for_backward(weight, before, r, z, n, c_n)
         ctx.has_bias = bias is not None
+        ctx.autocast = autocast_state(gates_x.device.type)
         return torch.stack(states, dim=1)
 
     @staticmethod
     @once_differentiable
     def backward(ctx, grad_states: torch.Tensor):
+        with autocast_like(ctx.autocast):
+            return _Recurrence._backward(ctx, grad_states)
+
+    @staticmethod
+    def _backward(ctx, grad_states: torch.Tensor):
         weight, before, r, z, n, c_n = ctx.saved_tensors
         steps, batch, hidden = before.shape
         through_n = (1 - z) * (1 - n * n)  # dp_n / dh

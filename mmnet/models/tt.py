@@ -16,6 +16,8 @@ import torch
 from torch import nn
 from torch.autograd.function import once_differentiable
 
+from mmnet.models.autocast import autocast_like, autocast_state
+
 __all__ = ["TTLinear", "chain_orders", "factorize", "tt_chain_cost"]
 
 
@@ -296,11 +298,17 @@ class _FirstTwoCores(torch.autograd.Function):
     def forward(ctx, x: torch.Tensor, first: torch.Tensor, second: torch.Tensor, layer: TTLinear):
         ctx.save_for_backward(x, first, second)
         ctx.layer = layer
+        ctx.autocast = autocast_state(x.device.type)
         return layer._contract_from(layer._first_step(x), 1, 2)
 
     @staticmethod
     @once_differentiable
     def backward(ctx, grad: torch.Tensor):
+        with autocast_like(ctx.autocast):
+            return _FirstTwoCores._backward(ctx, grad)
+
+    @staticmethod
+    def _backward(ctx, grad: torch.Tensor):
         x, first, second = ctx.saved_tensors
         layer = ctx.layer
         lo, hi = sorted(layer.order[:2])
