@@ -13,7 +13,7 @@ and fold 0, it times, as medians over ``--repeats`` runs after one warm-up:
   that train by FFT or channels-last computed directly in the default layout (the audio encoder and
   the step), and with the TT-GRU's recurrence and its input map's first two cores differentiated
   by autograd instead of their written backwards (`mmnet.models.gru`, `mmnet.models.tt`; the vision
-  encoder and the step);
+  encoder and the step, each pair timed in alternating rounds);
 - one pass over the validation objects (eval mode, no gradient);
 - the test predictions over interaction time (``eval.time_steps`` truncations, one pass each, the
   vision TT-GRU's frames and the audio CNN's first convolution computed once for every cut, the
@@ -89,6 +89,23 @@ def median_seconds(work: Callable[[], object], repeats: int) -> float:
         work()
         times.append(time.perf_counter() - start)
     return statistics.median(times)
+
+
+def alternating_medians(
+    work: Callable[[], object],
+    peer: Callable[[], contextlib.AbstractContextManager],
+    repeats: int,
+    rounds: int = 5,
+) -> tuple[float, float]:
+    """Medians of ``work()`` as it is and inside ``peer()``, over ``rounds`` rounds that time each in
+    turn (`median_seconds` of ``repeats`` runs): this host's speed drifts by up to a third within
+    minutes, which pieces timed one after the other would read as a difference between them."""
+    own, other = [], []
+    for _ in range(rounds):
+        own.append(median_seconds(work, repeats))
+        with peer():
+            other.append(median_seconds(work, repeats))
+    return statistics.median(own), statistics.median(other)
 
 
 def once(work: Callable[[], object]) -> tuple[float, object]:
@@ -218,12 +235,17 @@ def main(argv: list[str] | None = None) -> None:
     step_default_layout = median_seconds(lambda: _step(task, optimizer, batch, bf16=False), args.repeats)
     for m, way in faster.items():
         m.with_grad = way
-    autograd_vision, step_autograd = None, None
+    written = None  # the vision encoder's and the step's medians, with the written backwards and without
     if "vision" in modalities:
-        with _autograd_backwards():
-            vision = task.model.encoders["vision"]
-            autograd_vision = median_seconds(lambda: vision(batch["vision"]).sum().backward(), args.repeats)
-            step_autograd = median_seconds(lambda: _step(task, optimizer, batch, bf16=False), args.repeats)
+        vision = task.model.encoders["vision"]
+        written = (
+            alternating_medians(
+                lambda: vision(batch["vision"]).sum().backward(), _autograd_backwards, args.repeats
+            ),
+            alternating_medians(
+                lambda: _step(task, optimizer, batch, bf16=False), _autograd_backwards, args.repeats
+            ),
+        )
     step_loop = median_seconds(lambda: _step(task, loop, batch, bf16=False), args.repeats)
     step16 = median_seconds(lambda: _step(task, optimizer, batch, bf16=True), args.repeats)
     for p in task.parameters():
@@ -236,9 +258,12 @@ def main(argv: list[str] | None = None) -> None:
         rows.append((f"  {name} encoder forward+backward, direct NCHW convolutions (peer)", seconds, None))
     if default_layout:
         rows.append(("  the step, every convolution direct NCHW (peer)", step_default_layout, None))
-    if step_autograd is not None:
-        rows.append(("  vision encoder fwd+bwd, all by autograd (peer)", autograd_vision, None))
-        rows.append(("  the step, the vision encoder all by autograd (peer)", step_autograd, None))
+    if written is not None:
+        (vision_own, vision_autograd), (step_own, step_autograd) = written
+        rows.append(("  alternating: vision encoder fwd+bwd, written backwards", vision_own, None))
+        rows.append(("  alternating: the same, all by autograd (peer)", vision_autograd, None))
+        rows.append(("  alternating: the step, written backwards", step_own, None))
+        rows.append(("  alternating: the step, vision all by autograd (peer)", step_autograd, None))
     rows.append(("  the same with the per-parameter Adam loop (peer)", step_loop, None))
     rows.append(("  Adam step alone, fused", adam_fused, None))
     rows.append(("  Adam step alone, per-parameter loop (peer)", adam_loop, None))
@@ -303,15 +328,14 @@ def main(argv: list[str] | None = None) -> None:
         f"{step_default_allocator / step32:.2f}x"
     )
     print(f"training step, Adam loop / fused: {step_loop / step32:.2f}x")
-    if step_autograd is not None:
-        vision_s = next(each for name, each, _ in rows if name == "vision encoder forward+backward")
+    if written is not None:
         print(
-            "vision encoder forward+backward, all by autograd / written backwards: "
-            f"{autograd_vision / vision_s:.2f}x"
+            "vision encoder forward+backward, all by autograd / written backwards (alternating): "
+            f"{vision_autograd / vision_own:.2f}x"
         )
         print(
-            "training step, the vision encoder all by autograd / written backwards: "
-            f"{step_autograd / step32:.2f}x"
+            "training step, the vision encoder all by autograd / written backwards (alternating): "
+            f"{step_autograd / step_own:.2f}x"
         )
     if default_layout:
         print(
