@@ -122,11 +122,10 @@ class CategorizeTask(BaseTask):
         """Class probabilities ``[B, len(fractions), n_classes]`` with inputs truncated to each fraction.
 
         ``max_rows`` None: one pass per fraction, the fastest on this project's 2-core CPU (stacking the
-        ten truncations of a batch of 5 took 1.5x as long, `bench/train_step.py`), in which the vision
-        TT-GRU encodes every fraction's cut at once (the frames' input map and the states of the kept
-        frames are shared by every cut). An int stacks the
-        truncated copies, ``B * len(fractions)`` rows fraction by fraction, into passes of at most
-        ``max_rows`` rows (at least one fraction's ``B``), which a GPU runs faster. Either way the same
+        ten truncations of a batch of 5 took 5x as long, `bench/train_step.py`), in which each encoder
+        with a ``truncated`` encodes every fraction's cut at once (`_one_pass_per_fraction`). An int
+        stacks the truncated copies, ``B * len(fractions)`` rows fraction by fraction, into passes of at
+        most ``max_rows`` rows (at least one fraction's ``B``), which a GPU runs faster. Either way the same
         probabilities up to float rounding (eval mode: every row is computed alone).
         """
         was_training = self.training
