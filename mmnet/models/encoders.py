@@ -5,8 +5,10 @@ summary of the whole recording. Encoders that are recurrent in time (:class:`TTG
 :class:`VisionTTGRU`) also have ``sequence(x) -> [B, T, out_features]``, the summary after each prefix of
 the recording (step ``t`` has seen frames ``0..t`` only), for anytime prediction. The CNNs have no
 ``sequence``: their receptive fields span the recording, so anytime evaluation feeds them inputs with the
-future zeroed (same shape), which is the task's job. They split as ``head(conv1(image(x)))``, so that a
-stream (`mmnet.predict.stream`) recomputes only the rows of the first convolution that new steps reach.
+future zeroed (same shape). They split as ``head(conv1(image(x)))``, so that a stream
+(`mmnet.predict.stream`) recomputes only the rows of the first convolution that new steps reach. Every
+encoder here also has ``truncated(x, keeps) -> [len(keeps), B, out_features]``, ``forward`` of each of an
+input's anytime cuts (the task's `~mmnet.tasks.categorize.task.truncate`) computed together.
 
 Layouts (from the datamodule): vision uint8 ``[B, T, 3, H, W]``; audio ``[B, 2, F, Ta]`` (log-mel,
 delta); haptic ``[B, J, Th]``. The CNNs were written in Keras on channels-last ``(time, mel, channel)``

@@ -291,7 +291,8 @@ class _FirstTwoCores(torch.autograd.Function):
         dG_hi[s, M, j, c] = sum over m, a, i of G_lo[a, m, i, s] * Y[m, M, a, i, j, c]
 
     Autograd instead takes the gradient of the tensor between the two steps (12 times the input's size
-    at TT-GRU's CPU shapes, written and then reordered) and multiplies it by the input: twice the time.
+    at TT-GRU's CPU shapes, written and then reordered) and multiplies it by the input: about 7 ms more
+    for a training batch of 5 shake recordings on one thread of the project's CPU (`bench/train_step.py`).
     """
 
     @staticmethod
