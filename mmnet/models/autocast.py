@@ -8,10 +8,12 @@ and as autograd's own backward of those products would."""
 from __future__ import annotations
 
 import contextlib
+import functools
+from collections.abc import Callable
 
 import torch
 
-__all__ = ["autocast_like", "autocast_state"]
+__all__ = ["autocast_like", "autocast_state", "under_forward_autocast"]
 
 
 def autocast_state(device_type: str) -> tuple[str, bool, torch.dtype]:
@@ -23,3 +25,15 @@ def autocast_like(state: tuple[str, bool, torch.dtype]) -> contextlib.AbstractCo
     """An autocast region with ``state`` (from :func:`autocast_state`); nothing where it was off."""
     device_type, enabled, dtype = state
     return torch.autocast(device_type, dtype=dtype) if enabled else contextlib.nullcontext()
+
+
+def under_forward_autocast(backward: Callable) -> Callable:
+    """A ``torch.autograd.Function.backward(ctx, *grads)`` run under ``ctx.autocast``, the state its forward
+    saved with :func:`autocast_state`."""
+
+    @functools.wraps(backward)
+    def in_state(ctx, *grads):
+        with autocast_like(ctx.autocast):
+            return backward(ctx, *grads)
+
+    return in_state

@@ -22,7 +22,7 @@ import torch
 from torch.autograd.function import once_differentiable
 from torch.nn import functional as F
 
-from mmnet.models.autocast import autocast_like, autocast_state
+from mmnet.models.autocast import autocast_state, under_forward_autocast
 
 __all__ = ["gru_states", "gru_step"]
 
@@ -108,12 +108,8 @@ class _Recurrence(torch.autograd.Function):
 
     @staticmethod
     @once_differentiable
+    @under_forward_autocast
     def backward(ctx, grad_states: torch.Tensor):
-        with autocast_like(ctx.autocast):
-            return _Recurrence._backward(ctx, grad_states)
-
-    @staticmethod
-    def _backward(ctx, grad_states: torch.Tensor):
         weight, before, r, z, n, c_n = ctx.saved_tensors
         steps, batch, hidden = before.shape
         through_n = (1 - z) * (1 - n * n)  # dp_n / dh

@@ -16,7 +16,7 @@ import torch
 from torch import nn
 from torch.autograd.function import once_differentiable
 
-from mmnet.models.autocast import autocast_like, autocast_state
+from mmnet.models.autocast import autocast_state, under_forward_autocast
 
 __all__ = ["TTLinear", "chain_orders", "factorize", "tt_chain_cost"]
 
@@ -304,12 +304,8 @@ class _FirstTwoCores(torch.autograd.Function):
 
     @staticmethod
     @once_differentiable
+    @under_forward_autocast
     def backward(ctx, grad: torch.Tensor):
-        with autocast_like(ctx.autocast):
-            return _FirstTwoCores._backward(ctx, grad)
-
-    @staticmethod
-    def _backward(ctx, grad: torch.Tensor):
         x, first, second = ctx.saved_tensors
         layer = ctx.layer
         lo, hi = sorted(layer.order[:2])
