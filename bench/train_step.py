@@ -133,19 +133,12 @@ def _autograd_backwards():
     """The peer of the written backwards: the GRU recurrence step by step and the first two TT cores
     through autograd, with the same forward operations."""
 
-    def recurrence(gates_x, weight, bias):
-        h = gates_x.new_zeros(gates_x.shape[0], weight.shape[1])
-        states = []
-        for t in range(gates_x.shape[1]):
-            h = mmnet.models.gru.gru_step(gates_x[:, t], F.linear(h, weight, bias), h)[0]
-            states.append(h)
-        return torch.stack(states, dim=1)
-
     def first_two_cores(x, first, second, layer):
         return layer._contract_from(layer._first_step(x), 1, 2)
 
     written = mmnet.models.gru._Recurrence.apply, mmnet.models.tt._FirstTwoCores.apply
-    mmnet.models.gru._Recurrence.apply, mmnet.models.tt._FirstTwoCores.apply = recurrence, first_two_cores
+    mmnet.models.gru._Recurrence.apply = mmnet.models.gru.gru_steps
+    mmnet.models.tt._FirstTwoCores.apply = first_two_cores
     try:
         yield
     finally:

@@ -24,7 +24,7 @@ from torch.nn import functional as F
 
 from mmnet.models.autocast import autocast_state, under_forward_autocast
 
-__all__ = ["gru_states", "gru_step"]
+__all__ = ["gru_states", "gru_step", "gru_steps"]
 
 
 def gru_step(
@@ -63,8 +63,12 @@ def gru_states(gates_x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor |
     needs_grad = torch.is_grad_enabled() and any(
         t is not None and t.requires_grad for t in (gates_x, weight, bias)
     )
-    if needs_grad:
-        return _Recurrence.apply(gates_x, weight, bias)
+    return _Recurrence.apply(gates_x, weight, bias) if needs_grad else gru_steps(gates_x, weight, bias)
+
+
+def gru_steps(gates_x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None) -> torch.Tensor:
+    """:func:`gru_states` as :func:`gru_step` frame by frame (what autograd records, where it records:
+    the written backward's peer in `bench/train_step.py`)."""
     h = gates_x.new_zeros(gates_x.shape[0], weight.shape[1])
     states = []
     for t in range(gates_x.shape[1]):
