@@ -2,7 +2,8 @@
 
 A sample is a dict keyed by modality (only those present and requested), plus its label and provenance:
 
-- ``vision``: uint8 ``[T, 3, H, W]``, raw pixels (the model normalises on device with the published stats);
+- ``vision``: uint8 ``[T, 3, H, W]``, raw pixels (the model normalises them on device with the
+  per-channel statistics of the fold's training rows, `fit_normalizers`);
 - ``audio``: float32 ``[2, F, Ta]``, log-mel and delta, standardised per (channel, mel band);
 - ``haptic``: float32 ``[J, Th]``, joint torques, standardised per joint;
 - ``label``: int64 ``[]`` class index into ``FeatureSet.classes``;
