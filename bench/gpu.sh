@@ -7,7 +7,8 @@
 #
 # Packages the GPU image may lack (hydra-core, omegaconf, antlr4-python3-runtime, librosa, soundfile,
 # simplejpeg, hydra-optuna-sweeper, optuna, sqlalchemy<2, hmmlearn, pomegranate, ...) are installed from
-# wheels in .whl/ when that folder exists (downloaded beforehand with `pip download --no-deps`).
+# wheels in .whl/ when that folder exists (`bash bench/gpu_wheels.sh` fetches them beforehand, on a
+# machine with the environment installed and a package index).
 set -uo pipefail
 OUT="${OUT:-/tmp/mmnet_gpu}"
 mkdir -p "$OUT"
