@@ -30,7 +30,8 @@ step() {  # step NAME LIMIT_S COMMAND...: run it, log it, record status, seconds
   printf '%s|%s|%s|%s\n' "$name" "$rc" "$((SECONDS - start))" "$key" >> "$OUT/summary.rows"
 }
 
-step cuda_tests 120 python3 -m pytest -q -p no:cacheprovider tests/test_devices.py tests/models/hmm/test_inference.py
+step cuda_tests 130 python3 -m pytest -q -p no:cacheprovider tests/test_devices.py tests/models/hmm/test_inference.py \
+  tests/models/test_gru.py tests/tasks/categorize/test_over_time.py
 step ttgru 60 python3 bench/ttgru.py --device cuda
 step hmm 90 python3 bench/hmm.py --device cuda
 step table1_fold 200 python3 train.py experiment=paper trainer=gpu model=fusion behavior=shake 'cv.folds=[0]' \

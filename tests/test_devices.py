@@ -15,12 +15,8 @@ from mmnet.models.heads import CTCHead, HMMHead
 from mmnet.tasks.categorize.task import CategorizeTask
 from mmnet.tasks.folds import model_options
 from tests.configs import compose_train
+from tests.devices import DEVICES
 from tests.test_train_entry import SMALL_MODEL, _tiny_overrides
-
-DEVICES = [
-    "cpu",
-    pytest.param("cuda", marks=pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")),
-]
 
 
 def _to(batch: dict, device: str) -> dict:

@@ -9,6 +9,7 @@ from torch.nn import functional as F
 import mmnet.models.gru
 from mmnet.models.encoders import TTGRU, VisionTTGRU
 from mmnet.models.gru import gru_states, gru_step
+from tests.devices import DEVICES
 
 
 def _step_by_step(gates_x, weight, bias):
@@ -80,18 +81,21 @@ def test_the_ttgru_trains_through_the_written_backward_and_infers_step_by_step(m
         gru(x)
 
 
-def test_under_bfloat16_autocast_the_written_backwards_give_float32s_gradients_to_its_rounding():
+@pytest.mark.parametrize("device", DEVICES)
+def test_under_bfloat16_autocast_the_written_backwards_give_float32s_gradients_to_its_rounding(device):
     """Autograd runs a Function's backward outside autocast; both written backwards (the recurrence's
     and the TT map's first two cores', `mmnet.models.autocast`) run under the forward's state, so
-    bfloat16 activations meet float32 weights. bfloat16 keeps 8 bits of mantissa: over these few
-    layers each gradient stays within 5% (relative norm) of float32's."""
+    bfloat16 activations meet float32 weights, on the CPU as under `trainer=gpu`'s bf16-mixed on CUDA.
+    bfloat16 keeps 8 bits of mantissa: over these few layers each gradient stays within 5% (relative
+    norm) of float32's."""
     torch.manual_seed(0)
     vision = VisionTTGRU(frame_shape=(3, 12, 10), in_factors=[2, 3, 4, 15], hidden_factors=[2, 2, 2, 2])
-    frames = torch.randint(0, 256, (2, 5, 3, 12, 10), dtype=torch.uint8)
+    vision = vision.to(device)
+    frames = torch.randint(0, 256, (2, 5, 3, 12, 10), dtype=torch.uint8).to(device)
     vision(frames).sum().backward()
     expected = {name: p.grad.clone() for name, p in vision.named_parameters()}
     vision.zero_grad(set_to_none=True)
-    with torch.autocast("cpu", dtype=torch.bfloat16):
+    with torch.autocast(device, dtype=torch.bfloat16):
         states = vision.sequence(frames)
     assert type(states.grad_fn).__name__ == "_RecurrenceBackward"
     states[:, -1].float().sum().backward()

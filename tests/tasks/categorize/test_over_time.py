@@ -15,6 +15,7 @@ from mmnet.data.cy101.prepare import prepare_data
 from mmnet.tasks.categorize.task import CategorizeTask, truncate
 from mmnet.tasks.folds import model_options
 from tests.configs import compose_train
+from tests.devices import DEVICES
 from tests.test_train_entry import SMALL_MODEL, _tiny_overrides
 
 FRACTIONS = [float(f) for f in np.linspace(0.1, 1.0, 10)]
@@ -70,13 +71,16 @@ def test_one_pass_per_truncation_runs_the_encoder_once_for_every_cut(fusion_batc
     assert not outside and len(cuts) == 1 and len(cuts[0]) == len(FRACTIONS)
 
 
-def test_bfloat16_autocast_keeps_the_float32_predictions(fusion_batch):
+@pytest.mark.parametrize("device", DEVICES)
+def test_bfloat16_autocast_keeps_the_float32_predictions(fusion_batch, device):
     """Tolerance: bfloat16 keeps 8 bits of mantissa, a relative error of 2**-8 per operation; over the
     network's few layers the probabilities of this fixed batch move by at most 0.01, and no prediction
     whose top two probabilities are more than 0.1 apart changes. The network is first fitted to the
-    batch so that its predictions are confident, not the near-uniform ones of its initialisation."""
+    batch so that its predictions are confident, not the near-uniform ones of its initialisation. On
+    CUDA this is `trainer=gpu`'s bf16-mixed."""
     task, batch = fusion_batch
-    task = copy.deepcopy(task).train()
+    task = copy.deepcopy(task).to(device).train()
+    batch = {k: v.to(device) if torch.is_tensor(v) else v for k, v in batch.items()}
     optimizer = torch.optim.Adam(task.parameters(), lr=1e-2)
     for _ in range(30):
         optimizer.zero_grad()
@@ -85,7 +89,7 @@ def test_bfloat16_autocast_keeps_the_float32_predictions(fusion_batch):
     task.eval()
     with torch.no_grad():
         full = F.softmax(task(batch), dim=-1)
-        with torch.autocast("cpu", dtype=torch.bfloat16):
+        with torch.autocast(device, dtype=torch.bfloat16):
             half = F.softmax(task(batch).float(), dim=-1)
     assert full.max() > 0.6, "the fitted network must be confident for this check to mean anything"
     assert (full - half).abs().max() <= 0.01
