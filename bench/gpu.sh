@@ -5,10 +5,9 @@
 #
 #     bash bench/gpu.sh            # writes logs and summary.txt under $OUT (default /tmp/mmnet_gpu)
 #
-# Packages the GPU image may lack (hydra-core, omegaconf, antlr4-python3-runtime, librosa, soundfile,
-# simplejpeg, hydra-optuna-sweeper, optuna, sqlalchemy<2, hmmlearn, pomegranate, ...) are installed from
-# wheels in .whl/ when that folder exists (`bash bench/gpu_wheels.sh` fetches them beforehand, on a
-# machine with the environment installed and a package index).
+# The packages the GPU image lacks (listed in bench/gpu_wheels.sh, which fetches them beforehand on a
+# machine with the environment installed and a package index) are installed from wheels in .whl/ when
+# that folder exists.
 set -uo pipefail
 OUT="${OUT:-/tmp/mmnet_gpu}"
 mkdir -p "$OUT"

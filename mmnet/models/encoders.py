@@ -43,6 +43,14 @@ from mmnet.models.tt import TTLinear, _positive_ints, factorize
 __all__ = ["TTGRU", "AudioCNN", "HapticCNN", "VisionTTGRU"]
 
 
+def _check_keeps(keeps: Sequence[int], length: int, unit: str) -> None:
+    """A ``truncated``'s cut points: each ``k`` of ``keeps`` must lie in ``[1, length]``, the ``unit``
+    (frames, rows, steps) of its input."""
+    bad = [k for k in keeps if not 1 <= int(k) <= length]
+    if bad:
+        raise ValueError(f"keeps must lie in [1, {length}] (the {unit} of x), got {bad}")
+
+
 def _check_dropout(p: float) -> float:
     if not 0.0 <= float(p) < 1.0:
         raise ValueError(f"dropout must be in [0, 1), got {p!r}")
@@ -128,9 +136,7 @@ class TTGRU(nn.Module):
         `mmnet.tasks.categorize.task.CategorizeTask.probabilities`)."""
         gates_x = self._input_gates(x)
         steps = x.shape[1]
-        bad = [k for k in keeps if not 1 <= int(k) <= steps]
-        if bad:
-            raise ValueError(f"keeps must lie in [1, {steps}] (the frames of x), got {bad}")
+        _check_keeps(keeps, steps, "frames")
         states = self.sequence_from_gates(gates_x)
         cut = []
         for k in keeps:
@@ -307,9 +313,7 @@ class _SameConv2d(nn.Conv2d):
         to float rounding (the anytime estimates of
         `mmnet.tasks.categorize.task.CategorizeTask.probabilities`)."""
         rows = x.shape[2]
-        bad = [k for k in keeps if not 1 <= int(k) <= rows]
-        if bad:
-            raise ValueError(f"keeps must lie in [1, {rows}] (the rows of x), got {bad}")
+        _check_keeps(keeps, rows, "rows")
         whole = self(x)
         padded = F.pad(x, self.same)
         before, after = self.same[2], self.same[3]  # padding rows above and below
@@ -429,10 +433,7 @@ class HapticCNN(nn.Module):
         1024]``, `forward` of ``x`` with the steps from each ``k`` on set to zero, the cuts stacked into
         one batch (in eval mode every row is computed alone): the 1024-unit layer's weight, most of the
         work, is read once instead of once per cut (1.3x faster for ten cuts of 5 recordings)."""
-        steps = x.shape[-1]
-        bad = [k for k in keeps if not 1 <= int(k) <= steps]
-        if bad:
-            raise ValueError(f"keeps must lie in [1, {steps}] (the steps of x), got {bad}")
+        _check_keeps(keeps, x.shape[-1], "steps")
         cuts = x.unsqueeze(0).repeat(len(keeps), *(1,) * x.ndim)
         for cut, k in zip(cuts, keeps, strict=True):
             cut[..., k:] = 0

@@ -134,21 +134,14 @@ def test_same_conv_truncated_gives_forward_of_every_cut_input(kernel):
         conv.truncated(x, [0])
 
 
-def test_audio_cnn_truncated_gives_forward_of_every_cut_input():
-    cnn = AudioCNN((2, 60, 100)).double().eval()
-    x = torch.randn(3, 2, 60, 100, dtype=torch.float64, generator=torch.Generator().manual_seed(3))
-    keeps = [10, 37, 100]
-    with torch.no_grad():
-        expected = [cnn(torch.cat([x[..., :k], torch.zeros_like(x[..., k:])], dim=-1)) for k in keeps]
-        got = cnn.truncated(x, keeps)
-    assert got.shape == (len(keeps), 3, cnn.out_features)
-    torch.testing.assert_close(got, torch.stack(expected), atol=1e-12, rtol=0)
-
-
-def test_haptic_cnn_truncated_gives_forward_of_every_cut_input():
-    cnn = HapticCNN((7, 100)).double().eval()
-    x = torch.randn(3, 7, 100, dtype=torch.float64, generator=torch.Generator().manual_seed(4))
-    keeps = [1, 37, 100]
+@pytest.mark.parametrize(
+    ("cnn_class", "shape", "keeps", "seed"),
+    [(AudioCNN, (2, 60, 100), [10, 37, 100], 3), (HapticCNN, (7, 100), [1, 37, 100], 4)],
+    ids=["audio", "haptic"],
+)
+def test_cnn_truncated_gives_forward_of_every_cut_input(cnn_class, shape, keeps, seed):
+    cnn = cnn_class(shape).double().eval()
+    x = torch.randn(3, *shape, dtype=torch.float64, generator=torch.Generator().manual_seed(seed))
     with torch.no_grad():
         expected = [cnn(torch.cat([x[..., :k], torch.zeros_like(x[..., k:])], dim=-1)) for k in keeps]
         got = cnn.truncated(x, keeps)
