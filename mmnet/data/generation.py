@@ -1,13 +1,15 @@
 """What the generators share: running their jobs (in worker processes or in this one, under a progress
-bar), the lock that lets parallel sweep jobs generate a fresh root once, and the check that they write
-only into folders mmnet generated."""
+bar), the lock that lets parallel sweep jobs generate a fresh root once, the check that they write
+only into folders mmnet generated, and the settings mark of the generators that keep their settings
+apart from their manifest."""
 
 from __future__ import annotations
 
 import fcntl
+import json
 import logging
 import multiprocessing
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import TypeVar
@@ -15,6 +17,7 @@ from typing import TypeVar
 from omegaconf import DictConfig
 
 from mmnet.data.problems import DatasetError, Problem
+from mmnet.files import write_json
 
 log = logging.getLogger(__name__)
 
@@ -96,6 +99,32 @@ def check_ours(root: Path, marker: str) -> None:
             hint="For real data pick its data config (data=cy101, data=cereal, data=bottles), which never "
             "generates; for synthetic data point data.root (or --out) at a new folder.",
         )
+
+
+def marked_with(root: Path, marker: str, settings: Mapping) -> bool:
+    """Whether ``root/marker`` holds ``settings`` (compared as JSON, where tuples are lists)."""
+    path = Path(root) / marker
+    return path.is_file() and json.loads(path.read_text()) == json.loads(json.dumps(settings))
+
+
+def claim_folder(root: Path, marker: str, settings: Mapping) -> None:
+    """Make ``root`` a folder that a generator writes into with ``settings``: checked as ours
+    (`check_ours`), created, and marked with ``settings`` in ``marker``, before any recording.
+
+    Raises:
+        DatasetError: ``root`` holds files mmnet did not generate.
+        ValueError: ``root`` is marked with other settings (naming them).
+    """
+    root = Path(root)
+    check_ours(root, marker)
+    if (root / marker).is_file() and not marked_with(root, marker, settings):
+        made = json.loads((root / marker).read_text())
+        raise ValueError(
+            f"{root} holds synthetic data made with other settings ({made.get('generator')} "
+            f"{made.get('settings')}); choose another --out or delete it"
+        )
+    root.mkdir(parents=True, exist_ok=True)
+    write_json(root / marker, settings)
 
 
 @contextmanager

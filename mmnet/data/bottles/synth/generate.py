@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import multiprocessing
 import os
 import shutil
@@ -53,9 +52,9 @@ from mmnet.data.bottles.layout import (
     find_clips,
 )
 from mmnet.data.bottles.synth.sound import render_clip
-from mmnet.data.generation import check_ours, generation_lock, run_jobs
+from mmnet.data.generation import claim_folder, generation_lock, marked_with, run_jobs
 from mmnet.data.medicines import CONTENTS, FILLS_OF
-from mmnet.files import write_json, write_text
+from mmnet.files import write_text
 
 GENERATOR_VERSION = 1
 SETTINGS_FILE = "synth_settings.json"
@@ -136,11 +135,6 @@ def _settings_json(settings: BottleSettings) -> dict:
     return {"generator": "bottles", "version": GENERATOR_VERSION, "settings": asdict(settings)}
 
 
-def _made_with(root: Path) -> dict | None:
-    path = root / SETTINGS_FILE
-    return json.loads(path.read_text()) if path.is_file() else None
-
-
 def _write_manifest(root: Path, clips: list[tuple[str, str, str, int]], done: set[str]) -> None:
     table = io.StringIO()
     writer = csv.writer(table, lineterminator="\n")
@@ -152,8 +146,7 @@ def _write_manifest(root: Path, clips: list[tuple[str, str, str, int]], done: se
 def generated_files(root: Path | str, settings: BottleSettings) -> set[str]:
     """The clips already complete under ``root`` with these settings (their files, relative to it)."""
     root = Path(root)
-    made = _made_with(root)
-    if made != json.loads(json.dumps(_settings_json(settings))) or not (root / MANIFEST).is_file():
+    if not marked_with(root, SETTINGS_FILE, _settings_json(settings)) or not (root / MANIFEST).is_file():
         return set()
     return {str(c.path.relative_to(root)) for c in find_clips(root) if c.path.is_file()}
 
@@ -172,15 +165,7 @@ def generate(
     """
     root = Path(root)
     clips = settings.clips()
-    check_ours(root, SETTINGS_FILE)
-    made = _made_with(root)
-    if made is not None and made != json.loads(json.dumps(_settings_json(settings))):
-        raise ValueError(
-            f"{root} holds synthetic data made with other settings ({made.get('generator')} "
-            f"{made.get('settings')}); choose another --out or delete it"
-        )
-    root.mkdir(parents=True, exist_ok=True)
-    write_json(root / SETTINGS_FILE, _settings_json(settings))  # the mark of a folder mmnet generates into
+    claim_folder(root, SETTINGS_FILE, _settings_json(settings))
     with generation_lock(root):
         done = generated_files(root, settings)
         jobs = [_Job(str(root), settings.seed, clip) for clip in clips if clip_file(*clip) not in done]

@@ -23,7 +23,6 @@ and is written first.
 
 from __future__ import annotations
 
-import json
 import multiprocessing
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -31,7 +30,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from mmnet.data.generation import check_ours, generation_lock, run_jobs
+from mmnet.data.generation import claim_folder, generation_lock, run_jobs
 from mmnet.data.medicines import CONTENTS, FILLS_OF
 from mmnet.data.scenes.instructions import scene_instructions, write_instructions
 from mmnet.data.scenes.layout import INSTRUCTIONS_FILE, image_file, scene_file
@@ -170,11 +169,6 @@ def _settings_json(settings: SceneSettings) -> dict:
     return {"generator": "scenes", "version": GENERATOR_VERSION, "settings": asdict(settings)}
 
 
-def _made_with(root: Path) -> dict | None:
-    path = root / SETTINGS_FILE
-    return json.loads(path.read_text()) if path.is_file() else None
-
-
 def _complete(root: Path, scene: str) -> bool:
     return (root / image_file(scene)).is_file() and (root / scene_file(scene)).is_file()
 
@@ -194,15 +188,7 @@ def generate(
     """
     root = Path(root)
     ids = settings.scene_ids()
-    check_ours(root, SETTINGS_FILE)
-    made = _made_with(root)
-    if made is not None and made != json.loads(json.dumps(_settings_json(settings))):
-        raise ValueError(
-            f"{root} holds synthetic data made with other settings ({made.get('generator')} "
-            f"{made.get('settings')}); choose another --out or delete it"
-        )
-    root.mkdir(parents=True, exist_ok=True)
-    write_json(root / SETTINGS_FILE, _settings_json(settings))  # the mark of a folder mmnet generates into
+    claim_folder(root, SETTINGS_FILE, _settings_json(settings))
     with generation_lock(root):
         jobs = [_Job(str(root), settings.seed, i) for i, s in enumerate(ids) if not _complete(root, s)]
         workers = workers or min(multiprocessing.cpu_count(), 8)
