@@ -594,13 +594,35 @@ def digest(text: str) -> str:
     return hashlib.sha1(str(text).encode()).hexdigest()[:12]
 
 
+def bfloat16_is_fast(accelerator: str) -> bool:
+    """Whether ``accelerator`` (Lightning's name; ``auto``: a GPU where CUDA is available) computes in
+    bfloat16 faster than in float32: a GPU, or a CPU with bfloat16 units (AVX-512 BF16 or AMX). On a CPU
+    without them bfloat16 autocast ran the main job's training step 5.6x slower than float32."""
+    import torch
+
+    if accelerator in ("gpu", "cuda") or (accelerator == "auto" and torch.cuda.is_available()):
+        return True
+    units = (
+        getattr(torch.cpu, name, lambda: False)
+        for name in ("_is_avx512_bf16_supported", "_is_amx_tile_supported")
+    )
+    return any(unit() for unit in units)
+
+
+def mixed_where_fast(mixed: str, accelerator: str) -> str:
+    """``${mixed_where_fast:bf16-mixed,${trainer.accelerator}}`` in a config: ``mixed`` where bfloat16
+    is fast (`bfloat16_is_fast`), else ``32-true``."""
+    return mixed if bfloat16_is_fast(accelerator) else "32-true"
+
+
 def register() -> None:
-    """Register the schemas and the ``digest`` resolver (idempotent); `train.py`, `evaluate.py` and the
-    tests call it before composing."""
+    """Register the schemas and the ``digest`` and ``mixed_where_fast`` resolvers (idempotent);
+    `train.py`, `evaluate.py` and the tests call it before composing."""
     store = ConfigStore.instance()
     for name, node in SCHEMAS.items():
         store.store(name=name, node=node)
     OmegaConf.register_new_resolver("digest", digest, replace=True)
+    OmegaConf.register_new_resolver("mixed_where_fast", mixed_where_fast, replace=True)
 
 
 register()

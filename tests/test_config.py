@@ -210,3 +210,21 @@ def test_the_gpu_trainer_sets_bf16_pinned_memory_and_workers_for_any_experiment(
         )
         assert cfg.data.pin_memory and cfg.data.num_workers > 0
     assert compose_train(["trainer=gpu", "experiment=paper"]).trainer.max_epochs == 100
+
+
+@pytest.mark.parametrize("units", [False, True])
+def test_sorting_trains_in_bf16_only_where_bfloat16_is_fast(monkeypatch, units):
+    """task=sort's bf16-mixed on a GPU or a CPU with bfloat16 units, float32 on a CPU without them."""
+    import torch
+
+    monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: units)
+    monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: False)
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    assert compose_train(["task=sort"]).trainer.precision == ("bf16-mixed" if units else "32-true")
+    assert compose_train(["task=sort", "trainer.accelerator=cpu"]).trainer.precision == (
+        "bf16-mixed" if units else "32-true"
+    )
+    for gpu in (["trainer=gpu"], ["trainer.accelerator=gpu"]):
+        assert compose_train(["task=sort", *gpu]).trainer.precision == "bf16-mixed"
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)  # accelerator auto picks the GPU
+    assert compose_train(["task=sort"]).trainer.precision == "bf16-mixed"

@@ -14,7 +14,9 @@ task:
   stop_tolerance: 0.01      # early stopping may lose at most 1 point of validation success
 trainer:
   max_epochs: 30
-  precision: bf16-mixed     # AMX / AVX-512 BF16 on this CPU: about twice the float32 speed
+  # bf16-mixed on a GPU or a CPU with bfloat16 units (about twice the float32 speed with AMX / AVX-512
+  # BF16), 32-true on a CPU without them (where bfloat16 is several times slower)
+  precision: ${mixed_where_fast:bf16-mixed,${trainer.accelerator}}
 optim:
   lr: 1e-3
   weight_decay: 1e-4
