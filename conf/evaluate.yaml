@@ -1,6 +1,7 @@
 # Report on a finished run or sweep: python evaluate.py run_dir=outputs/categorize/.../<date_time>
 defaults:
   - evaluate_schema
+  - override hydra/job_logging: console   # the log goes to <run_dir>/report/evaluate.log (mmnet.evaluate)
   - _self_
 
 run_dir: ???        # a run folder (with results.json) or a sweep folder holding many
@@ -10,5 +11,5 @@ eval:
 
 hydra:
   run:
-    dir: ${run_dir}/report   # Hydra's log goes beside the report; no outputs/ folder elsewhere
+    dir: .                   # Hydra writes nothing itself: no outputs/ folder, nothing under a mistyped run_dir
   output_subdir: null

@@ -9,6 +9,9 @@
 
 from __future__ import annotations
 
+import logging
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
@@ -34,6 +37,8 @@ def evaluate(cfg: DictConfig, load_batches: LoadTestBatches | None = None) -> di
     Returns:
         file name -> path of every file written.
 
+    The log records of the reports go to the console and to ``<run_dir>/report/evaluate.log``.
+
     Raises:
         FileNotFoundError: naming ``run_dir`` when it does not exist or holds no ``results.json``.
     """
@@ -55,9 +60,24 @@ def evaluate(cfg: DictConfig, load_batches: LoadTestBatches | None = None) -> di
         raise FileNotFoundError(f"no results.json at or under {root}: is it a finished run or sweep?")
     out.mkdir(parents=True, exist_ok=True)
     written: dict[str, Path] = {}
-    for family in sorted(families & set(reports)):
-        family_written, table = reports[family]()
-        written |= family_written
-        print(f"{family} runs under {root}\n\n{table}")
+    with _logged_to(out / "evaluate.log"):
+        for family in sorted(families & set(reports)):
+            family_written, table = reports[family]()
+            written |= family_written
+            print(f"{family} runs under {root}\n\n{table}")
     print(f"report: {len(written)} files in {out}")
     return written
+
+
+@contextmanager
+def _logged_to(path: Path) -> Iterator[None]:
+    """The log records of the block also into ``path`` (appended), in Hydra's format."""
+    handler = logging.FileHandler(path)
+    handler.setFormatter(logging.Formatter("[%(asctime)s][%(name)s][%(levelname)s] - %(message)s"))
+    root = logging.getLogger()
+    root.addHandler(handler)
+    try:
+        yield
+    finally:
+        root.removeHandler(handler)
+        handler.close()

@@ -16,8 +16,10 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig
+from omegaconf.errors import MissingMandatoryValue
 
 from mmnet.data.problems import DatasetError
+from mmnet.errors import ConfigError
 from mmnet.tasks.allocator import reuse_freed_memory
 from mmnet.tasks.categorize.incremental import IncrementalJob
 from mmnet.tasks.categorize.job import CategorizeJob
@@ -59,11 +61,11 @@ def configure_threads(threads: int | None, jobs: int | None = None, cores: int |
     several times over; otherwise torch's default.
 
     Raises:
-        ValueError: for ``threads`` below 1.
+        ConfigError: for ``threads`` below 1.
     """
     if threads is not None:
         if int(threads) < 1:
-            raise ValueError(f"threads={threads}: expected a positive number of torch threads, or null")
+            raise ConfigError(f"threads={threads}: expected a positive number of torch threads, or null")
         torch.set_num_threads(int(threads))
     elif jobs is not None and jobs > 1:
         cores = cores or len(os.sched_getaffinity(0))
@@ -80,10 +82,15 @@ def train(cfg: DictConfig, output_dir: Path | str | None = None) -> dict:
     other job's tasks are runnable (`mmnet.tasks.parallel.OtherTasks`).
 
     Raises:
-        ValueError: for an unknown ``task.name``.
+        ConfigError: for an unknown ``task.name``, or a GPU asked for where CUDA has none.
     """
     if cfg.task.name not in JOBS:
-        raise ValueError(f"task.name={cfg.task.name!r}: expected one of {sorted(JOBS)}")
+        raise ConfigError(f"task.name={cfg.task.name!r}: expected one of {sorted(JOBS)}")
+    if cfg.trainer.accelerator in ("gpu", "cuda") and not torch.cuda.is_available():
+        raise ConfigError(
+            f"trainer.accelerator={cfg.trainer.accelerator}: this machine has no CUDA device; leave out "
+            "trainer=gpu (the default trainer's accelerator auto uses the CPU here)"
+        )
     configure_threads(cfg.get("threads"), parallel_jobs())
     reuse_freed_memory()
     workers = fold_workers(cfg, parallel_jobs() or 1)
@@ -105,15 +112,17 @@ def fold_workers(cfg: DictConfig, sweep_jobs: int = 1, cores: int | None = None)
     one fold on two threads.
 
     Raises:
-        ValueError: for ``parallel_folds`` below 1, or above 1 with ``threads`` above 1 (a forked fold
+        ConfigError: for ``parallel_folds`` below 1, or above 1 with ``threads`` above 1 (a forked fold
             can use one thread only, `mmnet.tasks.parallel.run_forked`).
     """
     chosen, threads = cfg.get("parallel_folds"), cfg.get("threads")
     if chosen is not None:
         if int(chosen) < 1:
-            raise ValueError(f"parallel_folds={chosen}: expected a positive number of folds at once, or null")
+            raise ConfigError(
+                f"parallel_folds={chosen}: expected a positive number of folds at once, or null"
+            )
         if int(chosen) > 1 and threads is not None and int(threads) > 1:
-            raise ValueError(
+            raise ConfigError(
                 f"parallel_folds={chosen} with threads={threads}: folds trained at once run one torch thread "
                 "each; set threads=1 (or null), or parallel_folds=1 to train one fold at a time on more"
             )
@@ -138,11 +147,19 @@ def objective(results: dict) -> float | None:
 @contextmanager
 def reported_errors(*also: type[Exception]) -> Iterator[None]:
     """Bad input ends an entry point with its message alone (every path and what was expected, and the
-    hint) and exit status 1, not a traceback; ``HYDRA_FULL_ERROR=1`` keeps the traceback. ``also``: more
-    exception types that an entry point raises only for bad input (``predict.py``: ValueError)."""
+    hint) and exit status 1, not a traceback; ``HYDRA_FULL_ERROR=1`` keeps the traceback. Bad input is a
+    `DatasetError`, a missing file, a `ConfigError` or a mandatory config value left out (``???``);
+    ``also``: more exception types that an entry point raises only for bad input (``predict.py``:
+    ValueError)."""
     try:
         yield
-    except (DatasetError, FileNotFoundError, *also) as error:
+    except MissingMandatoryValue as error:
+        if os.environ.get("HYDRA_FULL_ERROR") == "1":
+            raise
+        key = error.full_key
+        print(f"Error: {key} has no value: give it on the command line ({key}=...)", file=sys.stderr)
+        raise SystemExit(1) from None
+    except (DatasetError, FileNotFoundError, ConfigError, *also) as error:
         if os.environ.get("HYDRA_FULL_ERROR") == "1":
             raise
         print(f"Error: {error}", file=sys.stderr)

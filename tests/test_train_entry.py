@@ -209,3 +209,43 @@ def test_bad_input_ends_with_its_message_not_a_traceback(tmp_path):
     assert "Traceback" not in done.stderr
     full = run_script(*command, cwd=CONF.parent, env=env | {"HYDRA_FULL_ERROR": "1"})
     assert full.returncode == 1 and "Traceback" in full.stderr
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="asks for a GPU where there is none")
+def test_a_bad_config_value_ends_with_its_message_before_any_data_is_read(tmp_path):
+    done = run_script(
+        CONF.parent / "train.py",
+        "data=cy101",
+        f"data.root={tmp_path / 'absent'}",  # the GPU check comes first: this folder is never read
+        "trainer=gpu",
+        f"hydra.run.dir={tmp_path / 'r'}",
+        cwd=CONF.parent,
+        env={k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"},
+    )
+    assert done.returncode == 1
+    assert "Error: trainer.accelerator=gpu: this machine has no CUDA device" in done.stderr
+    assert "Traceback" not in done.stderr
+
+
+def test_the_reported_errors_are_bad_config_values_and_missing_ones_not_faults(monkeypatch, capsys):
+    from omegaconf import OmegaConf
+
+    from mmnet.errors import ConfigError
+    from mmnet.run import reported_errors
+
+    monkeypatch.delenv("HYDRA_FULL_ERROR", raising=False)
+    with pytest.raises(SystemExit) as ended, reported_errors():
+        raise ConfigError("cv.folds=[7]: folds [7] do not exist (0..4)")
+    assert ended.value.code == 1
+    assert capsys.readouterr().err == "Error: cv.folds=[7]: folds [7] do not exist (0..4)\n"
+    with pytest.raises(SystemExit), reported_errors():
+        _ = OmegaConf.create({"data": {"root": "???"}}).data.root
+    assert (
+        capsys.readouterr().err
+        == "Error: data.root has no value: give it on the command line (data.root=...)\n"
+    )
+    with pytest.raises(ValueError, match="a fault"), reported_errors():  # a fault keeps its traceback
+        raise ValueError("a fault")
+    monkeypatch.setenv("HYDRA_FULL_ERROR", "1")
+    with pytest.raises(ConfigError), reported_errors():
+        raise ConfigError("model.kind='x': expected ...")

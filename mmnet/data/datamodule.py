@@ -18,6 +18,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset
 
+from mmnet.errors import ConfigError
 from mmnet.spec import Spec
 
 SPLITS = ("train", "val", "test")
@@ -54,7 +55,7 @@ class FoldDataModule(lightning.LightningDataModule):
     ) -> None:
         super().__init__()
         if batch_size < 1 or num_workers < 0:
-            raise ValueError(
+            raise ConfigError(
                 f"data.batch_size must be >= 1 and data.num_workers >= 0, got {batch_size} and {num_workers}"
             )
         self.batch_size, self.num_workers, self.pin_memory, self.seed = (

@@ -8,6 +8,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
+from mmnet.errors import ConfigError
+
 log = logging.getLogger(__name__)
 
 OnBad = Literal["error", "skip"]
@@ -84,7 +86,7 @@ def triage(problems: list[Problem], on_bad: OnBad) -> list[Problem]:
         ValueError: for an unknown ``on_bad``.
     """
     if on_bad not in ("error", "skip"):
-        raise ValueError(f"data.on_bad must be 'error' or 'skip', got {on_bad!r}")
+        raise ConfigError(f"data.on_bad must be 'error' or 'skip', got {on_bad!r}")
     invalid = [p for p in problems if p.kind == "invalid"]
     if invalid and on_bad == "error":
         raise DatasetError(invalid, SKIP_HINT)

@@ -35,6 +35,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mmnet.errors import ConfigError
+
 
 @dataclass(frozen=True)
 class Fold:
@@ -234,7 +236,7 @@ def select_folds(folds: list[Fold], wanted: Sequence[int] | None) -> list[Fold]:
         return folds
     unknown = sorted(set(wanted) - set(range(len(folds))))
     if unknown:
-        raise ValueError(f"cv.folds={list(wanted)}: folds {unknown} do not exist (0..{len(folds) - 1})")
+        raise ConfigError(f"cv.folds={list(wanted)}: folds {unknown} do not exist (0..{len(folds) - 1})")
     return [folds[i] for i in wanted]
 
 

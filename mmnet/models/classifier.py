@@ -8,6 +8,7 @@ from collections.abc import Callable, Mapping, Sequence
 import torch
 from torch import nn
 
+from mmnet.errors import ConfigError
 from mmnet.models.encoders import AudioCNN, HapticCNN, VisionTTGRU
 from mmnet.models.fusion import FUSIONS, Present
 from mmnet.models.tt import factorize
@@ -156,12 +157,12 @@ def build_classifier(spec: Spec | Mapping, model_cfg: Mapping) -> MultimodalClas
     names = cfg.get("modalities")
     names = [m for m in available if m in ENCODERS] if names is None else [str(m) for m in names]
     if not names or len(set(names)) != len(names):
-        raise ValueError(f"model.modalities must name distinct modalities, got {names}")
+        raise ConfigError(f"model.modalities must name distinct modalities, got {names}")
     for m in names:
         if m not in ENCODERS:
-            raise ValueError(f"model.modalities: no encoder for {m!r}; encoders exist for {list(ENCODERS)}")
+            raise ConfigError(f"model.modalities: no encoder for {m!r}; encoders exist for {list(ENCODERS)}")
         if m not in available:
-            raise ValueError(f"model.modalities: {m!r} is not in the data, which has {list(available)}")
+            raise ConfigError(f"model.modalities: {m!r} is not in the data, which has {list(available)}")
     encoders = {}
     for m in names:
         build, cls, derived = ENCODERS[m]
@@ -169,7 +170,7 @@ def build_classifier(spec: Spec | Mapping, model_cfg: Mapping) -> MultimodalClas
     fusion_cfg = dict(cfg.get("fusion") or {})
     name = fusion_cfg.pop("name", "single" if len(names) == 1 else "learned")
     if name not in FUSIONS:
-        raise ValueError(f"model.fusion.name: unknown fusion {name!r}; expected one of {list(FUSIONS)}")
+        raise ConfigError(f"model.fusion.name: unknown fusion {name!r}; expected one of {list(FUSIONS)}")
     fusion_cls = FUSIONS[name]
     options = _options(f"model.fusion ({name})", fusion_cls, fusion_cfg, ("in_features", "n_classes"))
     fusion = fusion_cls({m: e.out_features for m, e in encoders.items()}, len(classes), **options)

@@ -27,6 +27,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from mmnet.errors import ConfigError
+
 __all__ = ["FUSIONS", "EarlyFusion", "Fusion", "GatedFusion", "LateFusion", "LearnedFusion", "LinearHead"]
 
 Present = Mapping[str, "bool | torch.Tensor"]
@@ -235,7 +237,7 @@ class LearnedFusion(_PerModalityHeads):
     ) -> None:
         super().__init__(in_features, n_classes, dropout, modality_dropout)
         if depth < 0 or width < 1:
-            raise ValueError(f"model.fusion.depth must be >= 0 and width >= 1, got {depth} and {width}")
+            raise ConfigError(f"model.fusion.depth must be >= 0 and width >= 1, got {depth} and {width}")
         layers: list[nn.Module] = []
         n_in = len(self.modalities) * self.n_classes
         for _ in range(depth):

@@ -28,6 +28,7 @@ from lightning.pytorch.loggers import TensorBoardLogger
 from lightning.pytorch.plugins.io import TorchCheckpointIO
 from omegaconf import DictConfig
 
+from mmnet.errors import ConfigError
 from mmnet.files import save_torch
 from mmnet.tasks.base import BaseTask
 
@@ -92,13 +93,13 @@ def make_trainer(cfg: DictConfig, fold_dir: Path, monitor: str | None, mode: str
     ``monitor`` None: no validation at all (``cv.validation=none``): ``best.ckpt`` is the last epoch's.
 
     Raises:
-        ValueError: early stopping without validation.
+        ConfigError: early stopping without validation.
     """
     quiet_lightning()
     t = cfg.trainer
     checkpoints = fold_dir / "checkpoints"
     if monitor is None and cfg.callbacks.early_stopping.enabled:
-        raise ValueError(
+        raise ConfigError(
             "callbacks.early_stopping needs validation; cv.validation=none trains a fixed number of epochs"
         )
     callbacks = [

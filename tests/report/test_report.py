@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -23,6 +24,7 @@ from mmnet.report.runs import find_runs
 from mmnet.report.tables import metric_table
 from mmnet.tasks.categorize import ablation
 from mmnet.tasks.categorize.ablation import modality_ablation
+from tests.processes import run_script
 
 REPO = Path(__file__).resolve().parents[2]
 CLASSES = ["ball", "can", "cup", "egg"]
@@ -134,8 +136,10 @@ def test_report_writes_every_file_of_a_sweep(fake_sweep, caplog):
     assert set(written) == expected
     for name in expected:
         assert (report / name).stat().st_size > 0, name
-    assert sorted(p.name for p in report.iterdir()) == sorted(expected)  # no temporary file left
+    # no temporary file left; the log beside the report
+    assert sorted(p.name for p in report.iterdir()) == sorted(expected | {"evaluate.log"})
     assert "modality ablation skipped" in caplog.text  # fusion runs without checkpoints
+    assert "modality ablation skipped" in (report / "evaluate.log").read_text()
 
     rows = _markdown_rows((report / "accuracy_table.md").read_text())
     assert rows[0] == ["behavior", "vision", "fusion"]
@@ -365,3 +369,15 @@ def test_the_entry_point_writes_the_report_and_nothing_elsewhere(fake_sweep, tmp
     assert "accuracy_table.md" in {p.name for p in (run / "report").iterdir()}
     assert "| hold |" in out.stdout
     assert sorted(p.name for p in tmp_path.iterdir()) == ["sweep"]  # no outputs/ folder
+
+
+def test_a_mistyped_or_missing_run_folder_is_an_error_that_writes_nothing(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
+    for args, message in (
+        ([f"run_dir={tmp_path / 'typo'}"], f"Error: run folder {tmp_path / 'typo'} does not exist"),
+        ([], "Error: run_dir has no value: give it on the command line (run_dir=...)"),
+    ):
+        done = run_script(REPO / "evaluate.py", *args, cwd=tmp_path, env=env)
+        assert done.returncode == 1, done.stderr
+        assert done.stderr.strip() == message
+    assert list(tmp_path.iterdir()) == []

@@ -31,6 +31,7 @@ from mmnet.data.bottles.protocol import (
 from mmnet.data.datamodule import FoldDataModule
 from mmnet.data.medicines import CONTENTS, FILLS
 from mmnet.data.normalize import Standardizer
+from mmnet.errors import ConfigError
 from mmnet.spec import ModalitySpec, Spec
 
 TARGETS = ("content", "content_fill")
@@ -44,7 +45,7 @@ def target_classes(target: str) -> list:
         return list(CONTENTS)
     if target == "content_fill":
         return content_fill_classes(CONTENTS, FILLS)
-    raise ValueError(f"target={target!r}: expected one of {TARGETS}")
+    raise ConfigError(f"target={target!r}: expected one of {TARGETS}")
 
 
 def target_label(target: str, bottle):

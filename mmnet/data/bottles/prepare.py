@@ -21,6 +21,7 @@ from mmnet.data.bottles.layout import BottleClip, find_clips, read_clip, validat
 from mmnet.data.bottles.protocol import ClipTable
 from mmnet.data.generation import generates
 from mmnet.data.problems import Problem
+from mmnet.errors import ConfigError
 from mmnet.files import digest, fingerprint, save_npz
 
 log = logging.getLogger(__name__)
@@ -74,7 +75,7 @@ def feature_cache_path(cache_dir: Path | str, root: Path, settings: BottleMFCCSe
 def prepare_bottles(cfg: DictConfig) -> PreparedBottles:
     """Generate (synthetic data), read, validate and featurise the configured bottle dataset."""
     if cfg.data.layout != "bottles":
-        raise ValueError(f"task=contents reads the bottles layout, but data.layout={cfg.data.layout!r}")
+        raise ConfigError(f"task=contents reads the bottles layout, but data.layout={cfg.data.layout!r}")
     if generates(cfg.data):
         _ensure_synthetic(cfg)
     root = Path(cfg.data.root)

@@ -21,6 +21,7 @@ from mmnet.data.cereal.features import RecordingFeatures
 from mmnet.data.cereal.views import FrameScalers, ViewSpec, views
 from mmnet.data.datamodule import FoldDataModule
 from mmnet.data.splits import Fold
+from mmnet.errors import ConfigError
 from mmnet.spec import ModalitySpec, Spec
 
 FEATURE_RATE_HZ = 120.0
@@ -104,7 +105,7 @@ class CerealDataModule(FoldDataModule):
     ) -> None:
         super().__init__(batch_size, num_workers, pin_memory, seed, collate=collate)
         if frame_stride < 1:
-            raise ValueError(f"model.frame_stride must be >= 1, got {frame_stride}")
+            raise ConfigError(f"model.frame_stride must be >= 1, got {frame_stride}")
         if spec.pair_specific:
             raise ValueError("the neural models see all object pairs in one view (pair_specific=False)")
         self.fold, self.view_spec, self.stride, self.classes = fold, spec, frame_stride, tuple(classes)

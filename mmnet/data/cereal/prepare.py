@@ -16,6 +16,7 @@ from mmnet.data.cereal.layout import CLASSES, GARBAGE, LABEL_SETS, find_recordin
 from mmnet.data.generation import generates
 from mmnet.data.problems import Problem
 from mmnet.data.splits import Fold, group_folds, random_splits, select_folds
+from mmnet.errors import ConfigError
 
 log = logging.getLogger(__name__)
 
@@ -58,17 +59,17 @@ def folds_for(cfg: DictConfig, recordings: list[RecordingFeatures]) -> list[Fold
             [r.id for r in recordings], cfg.cv.repeats, cfg.cv.test_fraction, cfg.cv.val_fraction, cfg.cv.seed
         )
     else:
-        raise ValueError(f"cv.kind={cfg.cv.kind!r}: segmentation folds are 'group' (by subject) or 'random'")
+        raise ConfigError(f"cv.kind={cfg.cv.kind!r}: segmentation folds are 'group' (by subject) or 'random'")
     return select_folds(folds, cfg.cv.folds)
 
 
 def prepare_cereal(cfg: DictConfig) -> PreparedCereal:
     """Generate (synthetic data), read, validate, featurise and fold the configured cereal dataset."""
     if cfg.data.layout != "cereal":
-        raise ValueError(f"task=segment reads the cereal layout, but data.layout={cfg.data.layout!r}")
+        raise ConfigError(f"task=segment reads the cereal layout, but data.layout={cfg.data.layout!r}")
     labels = cfg.data.get("labels", "all")
     if labels not in LABEL_SETS:
-        raise ValueError(f"data.labels={labels!r}: expected one of {sorted(LABEL_SETS)}")
+        raise ConfigError(f"data.labels={labels!r}: expected one of {sorted(LABEL_SETS)}")
     classes = LABEL_SETS[labels]
     if generates(cfg.data):
         _ensure_synthetic(cfg)

@@ -22,6 +22,7 @@ from mmnet.data.cereal.features import POSE_FEATURES, RecordingFeatures
 from mmnet.data.cereal.layout import ACTION_PAIR, CLASSES, GARBAGE
 from mmnet.data.cereal.pose_features import FEATURE_SETS
 from mmnet.data.normalize import Standardizer
+from mmnet.errors import ConfigError
 
 MODALITIES = ("audio", "pose")
 
@@ -44,13 +45,13 @@ class ViewSpec:
 
     def __post_init__(self) -> None:
         if not self.modalities or any(m not in MODALITIES for m in self.modalities):
-            raise ValueError(f"model.modalities={list(self.modalities)}: expected a subset of {MODALITIES}")
+            raise ConfigError(f"model.modalities={list(self.modalities)}: expected a subset of {MODALITIES}")
         if not 1 <= self.audio_coefficients <= 39:
-            raise ValueError(
+            raise ConfigError(
                 f"data.features.audio_coefficients={self.audio_coefficients}: expected 1..39 (a[1..n])"
             )
         if self.pose not in FEATURE_SETS:
-            raise ValueError(f"data.features.pose={self.pose!r}: expected one of {sorted(FEATURE_SETS)}")
+            raise ConfigError(f"data.features.pose={self.pose!r}: expected one of {sorted(FEATURE_SETS)}")
 
     @property
     def pose_columns(self) -> list[int]:

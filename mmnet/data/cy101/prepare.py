@@ -24,6 +24,7 @@ from mmnet.data.splits import (
     short_categories,
     without_validation,
 )
+from mmnet.errors import ConfigError
 
 log = logging.getLogger(__name__)
 
@@ -39,7 +40,7 @@ class PreparedData:
 def _behavior(cfg: DictConfig) -> Behavior:
     b = behavior(cfg.behavior.name)
     if b.folder != cfg.behavior.folder:
-        raise ValueError(
+        raise ConfigError(
             f"behavior.folder={cfg.behavior.folder!r} does not match behavior {b.name!r}, "
             f"whose CY101 folder is {b.folder!r}"
         )
@@ -69,7 +70,7 @@ def load_features(cfg: DictConfig) -> tuple[Behavior, Index, FeatureSet]:
         the recordings left out as bad input).
     """
     if cfg.data.layout != "cy101":
-        raise ValueError(f"data.layout={cfg.data.layout!r}: only 'cy101' exists so far")
+        raise ConfigError(f"data.layout={cfg.data.layout!r}: only 'cy101' exists so far")
     b = _behavior(cfg)
     if generates(cfg.data):
         _ensure_synthetic(cfg, b)
@@ -91,10 +92,10 @@ def fold_features(cfg: DictConfig, features: FeatureSet) -> list[Fold]:
     elif cfg.cv.kind == "group":
         folds = group_folds(features.objects, cfg.cv.k)
     else:
-        raise ValueError(f"cv.kind={cfg.cv.kind!r}: expected 'object' or 'group'")
+        raise ConfigError(f"cv.kind={cfg.cv.kind!r}: expected 'object' or 'group'")
     validation = cfg.cv.get("validation", "objects")
     if validation not in VALIDATIONS:
-        raise ValueError(f"cv.validation={validation!r}: expected one of {VALIDATIONS}")
+        raise ConfigError(f"cv.validation={validation!r}: expected one of {VALIDATIONS}")
     if validation == "none":
         folds = [without_validation(f) for f in folds]
     return select_folds(folds, cfg.cv.folds)

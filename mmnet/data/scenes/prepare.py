@@ -21,6 +21,7 @@ from mmnet.data.scenes.instructions import Instruction
 from mmnet.data.scenes.layout import load_scenes, read_image
 from mmnet.data.scenes.scene import Scene
 from mmnet.data.splits import Fold, random_splits
+from mmnet.errors import ConfigError
 
 
 @dataclass(frozen=True)
@@ -54,13 +55,13 @@ def _ensure_synthetic(cfg: DictConfig) -> None:
 def check_input_size(width: int, height: int) -> None:
     """The model's input must be a multiple of 32 pixels each way (its deepest stage's stride)."""
     if width % 32 or height % 32 or width <= 0 or height <= 0:
-        raise ValueError(f"data.features.image_size={[width, height]}: expected positive multiples of 32")
+        raise ConfigError(f"data.features.image_size={[width, height]}: expected positive multiples of 32")
 
 
 def prepare_scenes(cfg: DictConfig) -> PreparedScenes:
     """Generate (synthetic data), read, validate and resize the configured scenes dataset."""
     if cfg.data.layout != "scenes":
-        raise ValueError(f"task=sort reads the scenes layout, but data.layout={cfg.data.layout!r}")
+        raise ConfigError(f"task=sort reads the scenes layout, but data.layout={cfg.data.layout!r}")
     width, height = cfg.data.features.image_size
     check_input_size(width, height)
     if generates(cfg.data):

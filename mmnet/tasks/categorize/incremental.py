@@ -38,6 +38,7 @@ from torch.utils.data import DataLoader
 
 from mmnet.data.cy101.datamodule import ExplorationDataModule, FeatureDataset
 from mmnet.data.splits import Fold
+from mmnet.errors import ConfigError
 from mmnet.files import write_json
 from mmnet.tasks.categorize.job import CategorizeJob
 from mmnet.tasks.categorize.task import CategorizeTask
@@ -219,7 +220,7 @@ def choose_embedding(
 def split_categories(n_classes: int, base: int, seed: int) -> tuple[list[int], list[int]]:
     """The base categories (sorted) and the later ones in the order they are added: a seeded draw."""
     if not 1 <= base < n_classes:
-        raise ValueError(f"task.incremental.base must be in 1..{n_classes - 1}, got {base}")
+        raise ConfigError(f"task.incremental.base must be in 1..{n_classes - 1}, got {base}")
     order = np.random.default_rng(seed).permutation(n_classes)
     return sorted(int(c) for c in order[:base]), [int(c) for c in order[base:]]
 
@@ -231,7 +232,7 @@ class IncrementalJob(CategorizeJob):
 
     def prepare(self, run_dir: Path) -> list[int]:
         if self.is_svm:
-            raise ValueError("task=incremental trains networks: pick a network model, not model=svm")
+            raise ConfigError("task=incremental trains networks: pick a network model, not model=svm")
         return super().prepare(run_dir)
 
     def run_fold(self, index: int, fold_dir: Path) -> dict | None:

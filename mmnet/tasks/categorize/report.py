@@ -21,6 +21,7 @@ import numpy as np
 from omegaconf import DictConfig
 
 from mmnet import files
+from mmnet.errors import ConfigError
 from mmnet.report.combine import Combined, combine_behaviors
 from mmnet.report.over_time import Curve, accuracy_over_time, curves_csv
 from mmnet.report.plots import (
@@ -180,7 +181,7 @@ def example_of(predictions: dict[int, dict], example: str | None) -> tuple[int, 
                 return fold, row
     first = next(iter(predictions.values()))
     some = [f"{o}/{e}" for o, e in zip(first["objects"][:3], first["executions"][:3], strict=True)]
-    raise ValueError(f"eval.example={example!r}: no fold tested it; expected OBJECT/EXEC such as {some}")
+    raise ConfigError(f"eval.example={example!r}: no fold tested it; expected OBJECT/EXEC such as {some}")
 
 
 def _estimates_plots(

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
+from mmnet.errors import ConfigError
 from mmnet.tasks.categorize.task import CategorizeTask
 
 SCHEDULES = ("joint", "staged", "late")
@@ -32,12 +33,12 @@ def fusion_model(model: Mapping, schedule: str) -> dict:
     """The multimodal network's options for ``schedule``: ``late`` combines the modality networks'
     probabilities by their mean; the others keep the configured fusion."""
     if schedule not in SCHEDULES:
-        raise ValueError(f"model.schedule={schedule!r}: expected one of {SCHEDULES}")
+        raise ConfigError(f"model.schedule={schedule!r}: expected one of {SCHEDULES}")
     if schedule == "late":
         return {**model, "fusion": {"name": "late", "combine": "mean"}}
     fusion = (model.get("fusion") or {}).get("name", "learned")
     if schedule == "staged" and fusion not in STAGED_FUSIONS:
-        raise ValueError(
+        raise ConfigError(
             f"model.schedule=staged puts each modality network's classifier into the fusion: it needs a "
             f"fusion with one head per modality ({' or '.join(STAGED_FUSIONS)}), not model.fusion={fusion}"
         )

@@ -21,6 +21,7 @@ from omegaconf import DictConfig
 from mmnet.data.bottles.datamodule import BottleDataModule, target_classes, target_label
 from mmnet.data.bottles.prepare import PreparedBottles, prepare_bottles
 from mmnet.data.splits import split_per_class
+from mmnet.errors import ConfigError
 from mmnet.files import save_torch, write_json
 from mmnet.tasks.contents.task import ContentsTask
 from mmnet.tasks.folds import model_options, summarize
@@ -54,7 +55,7 @@ def _check_enough_trials(data: PreparedBottles) -> None:
         trials[bottle].add(trial)
     bottle, seen = min(trials.items(), key=lambda item: len(item[1]))
     if len(seen) < MIN_TRIALS:
-        raise ValueError(
+        raise ConfigError(
             f"task=contents splits each class 5:1 by trial, then the training trials 4:1: every bottle needs "
             f"at least {MIN_TRIALS} trials, and {bottle} has {len(seen)}; record or generate more "
             f"(python -m mmnet.data.synth bottles --trials {MIN_TRIALS} or more, data.generate.trials)"
@@ -104,13 +105,13 @@ class ContentsJob:
 
     def __init__(self, cfg: DictConfig) -> None:
         if cfg.action is None:
-            raise ValueError("task=contents needs an action: action=yaw|roll|pitch|shake|all")
+            raise ConfigError("task=contents needs an action: action=yaw|roll|pitch|shake|all")
         if cfg.cv.kind != "per_class":
-            raise ValueError(
+            raise ConfigError(
                 f"task=contents splits 5:1 per class (cv=per_class), got cv.kind={cfg.cv.kind!r}"
             )
         if cfg.model.kind not in FEATURES:
-            raise ValueError(f"model.kind={cfg.model.kind!r}: expected one of {sorted(FEATURES)}")
+            raise ConfigError(f"model.kind={cfg.model.kind!r}: expected one of {sorted(FEATURES)}")
         self.cfg = cfg
         self.data: PreparedBottles | None = None
 

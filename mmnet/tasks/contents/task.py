@@ -14,6 +14,7 @@ import torch.nn.functional as F
 from torchmetrics import MetricCollection
 from torchmetrics.classification import MulticlassAccuracy
 
+from mmnet.errors import ConfigError
 from mmnet.models.sequence_classifier import BiGRUClassifier
 from mmnet.models.vggish import VGGish
 from mmnet.spec import Spec
@@ -42,7 +43,7 @@ class ContentsTask(BaseTask):
         elif model["kind"] == "vggish":
             self.model = VGGish(n, model["width"])
         else:
-            raise ValueError(f"model.kind={model['kind']!r}: expected 'bigru' or 'vggish'")
+            raise ConfigError(f"model.kind={model['kind']!r}: expected 'bigru' or 'vggish'")
 
     def configure_metrics(self) -> MetricCollection:
         return MetricCollection({"acc": MulticlassAccuracy(len(self.classes), average="micro")})

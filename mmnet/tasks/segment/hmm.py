@@ -28,6 +28,7 @@ from rich.progress import track
 
 from mmnet.data.cereal.features import RecordingFeatures
 from mmnet.data.cereal.views import FrameScalers, ViewSpec, label_segments, training_segments, views
+from mmnet.errors import ConfigError
 from mmnet.models.hmm import GaussianHMM, Network, compose, frames_to_labels, viterbi
 from mmnet.tasks.segment.grammar import cereal_grammar, free_loop_network
 
@@ -209,7 +210,7 @@ def fit_and_predict(
         ]
         weights = [1.0, 1.0]
     else:
-        raise ValueError(f"model.fusion={fusion!r}: expected 'early', 'late' or 'learned'")
+        raise ConfigError(f"model.fusion={fusion!r}: expected 'early', 'late' or 'learned'")
     recognizer = Recognizer(parts, weights, hmm, classes)
     if fusion == "learned" and len(parts) == 2:
         accuracy = {}

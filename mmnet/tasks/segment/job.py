@@ -28,6 +28,7 @@ from rich.console import Console
 
 from mmnet.data.cereal.prepare import PreparedCereal, prepare_cereal, summary
 from mmnet.data.cereal.views import ViewSpec
+from mmnet.errors import ConfigError
 from mmnet.files import save_torch, write_json
 from mmnet.metrics import SegmentationScores, confusion
 from mmnet.tasks.folds import summarize
@@ -140,7 +141,7 @@ class SegmentJob:
         elif cfg.model.kind == "neural":
             val_predictions, predictions = neural.fit_and_predict(cfg, spec, data, fold, fold_dir)
         else:
-            raise ValueError(f"model.kind={cfg.model.kind!r}: expected 'hmm' or 'neural'")
+            raise ConfigError(f"model.kind={cfg.model.kind!r}: expected 'hmm' or 'neural'")
         if not predictions:  # non-zero ranks of a distributed run
             return None
         save_torch(fold_dir / "predictions.pt", as_tensors(predictions))

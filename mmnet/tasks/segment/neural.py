@@ -14,6 +14,7 @@ from mmnet.data.cereal.datamodule import CerealDataModule, unpool_labels
 from mmnet.data.cereal.prepare import PreparedCereal
 from mmnet.data.cereal.views import ViewSpec
 from mmnet.data.splits import Fold
+from mmnet.errors import ConfigError
 from mmnet.files import write_json
 from mmnet.metrics.segmentation import edit_score
 from mmnet.tasks.folds import model_options
@@ -84,7 +85,7 @@ def fit_and_predict(
     """
     restarts = int(cfg.model.get("restarts", 1))
     if restarts < 1:
-        raise ValueError(f"model.restarts={restarts}: expected a positive number of trainings per fold")
+        raise ConfigError(f"model.restarts={restarts}: expected a positive number of trainings per fold")
     supervision = cfg.model.supervision
     base = cfg.seed + fold.index
     if restarts == 1:

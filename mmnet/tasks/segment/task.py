@@ -33,6 +33,7 @@ from torch import nn
 from torchmetrics import MetricCollection
 from torchmetrics.classification import MulticlassAccuracy
 
+from mmnet.errors import ConfigError
 from mmnet.metrics.segmentation import edit_score
 from mmnet.models.heads import CTCHead, HMMHead, transcript_from_frames
 from mmnet.models.hmm import Network
@@ -61,7 +62,7 @@ def _encoder(cfg: dict, in_features: int) -> nn.Module:
         return BiGRUEncoder(in_features, cfg["hidden"], cfg["layers"], cfg["dropout"])
     if cfg["name"] == "tcn":
         return TemporalConvEncoder(in_features, cfg["hidden"], cfg["layers"], cfg["kernel"], cfg["dropout"])
-    raise ValueError(f"model.encoder.name={cfg['name']!r}: expected 'bigru' or 'tcn'")
+    raise ConfigError(f"model.encoder.name={cfg['name']!r}: expected 'bigru' or 'tcn'")
 
 
 def merge_short_runs(labels: np.ndarray, min_frames: int) -> np.ndarray:
@@ -111,19 +112,19 @@ class SegmentTask(BaseTask):
         self.options = cfg = resolved(self.hparams.model)
         spec = self.spec
         if cfg["supervision"] not in ("frames", "transcript"):
-            raise ValueError(f"model.supervision={cfg['supervision']!r}: expected 'frames' or 'transcript'")
+            raise ConfigError(f"model.supervision={cfg['supervision']!r}: expected 'frames' or 'transcript'")
         if cfg["transcript_loss"] not in ("viterbi", "forward"):
-            raise ValueError(
+            raise ConfigError(
                 f"model.transcript_loss={cfg['transcript_loss']!r}: expected 'viterbi' or 'forward'"
             )
         if cfg["decoder"] not in ("frames", "segmental"):
-            raise ValueError(f"model.decoder={cfg['decoder']!r}: expected 'frames' or 'segmental'")
+            raise ConfigError(f"model.decoder={cfg['decoder']!r}: expected 'frames' or 'segmental'")
         if cfg["head"] == "ctc" and cfg["supervision"] != "transcript":
-            raise ValueError("model.head=ctc learns from transcripts: set model.supervision=transcript")
+            raise ConfigError("model.head=ctc learns from transcripts: set model.supervision=transcript")
         if cfg["decoder"] == "segmental" and not (
             cfg["supervision"] == "transcript" and cfg["transcript_loss"] == "viterbi"
         ):
-            raise ValueError(
+            raise ConfigError(
                 "model.decoder=segmental needs the length model of Viterbi training: "
                 "model.supervision=transcript with model.transcript_loss=viterbi"
             )
@@ -140,7 +141,7 @@ class SegmentTask(BaseTask):
             width = cfg["encoder"]["hidden"] * 2
             self.fuse = nn.Sequential(nn.Linear(total, width), nn.ReLU())
         else:
-            raise ValueError(
+            raise ConfigError(
                 f"model.fusion={cfg['fusion']!r}: the neural models fuse 'early' or 'learned' "
                 "(late fusion of per-modality scores is the classical HMMs', model=hmm)"
             )
@@ -168,7 +169,7 @@ class SegmentTask(BaseTask):
                 width, n, alignment="segmental" if viterbi else "free", length_std=cfg["length_std"]
             )
         else:
-            raise ValueError(f"model.head={cfg['head']!r}: expected 'hmm' or 'ctc'")
+            raise ConfigError(f"model.head={cfg['head']!r}: expected 'hmm' or 'ctc'")
 
     def encode(self, batch: dict) -> torch.Tensor:
         """``[B, T, width]`` per-frame encodings of ``batch["features"]`` ``[B, T, D]``."""

@@ -31,6 +31,7 @@ from mmnet.data.scenes.datamodule import SceneDataModule, scene_expressions
 from mmnet.data.scenes.instructions import Instruction
 from mmnet.data.scenes.prepare import PreparedScenes, prepare_scenes, split_scenes
 from mmnet.data.splits import Fold
+from mmnet.errors import ConfigError
 from mmnet.files import save_torch, write_json, write_text
 from mmnet.tasks.contents.job import ContentsJob
 from mmnet.tasks.folds import cross_validate, model_options
@@ -81,7 +82,7 @@ def train_default_contents(cfg: DictConfig, run_dir: Path) -> Path:
     overrides += [f"workers={cfg.workers}", f"seed={cfg.seed}"]
     contents_cfg = compose_contents(overrides)
     if contents_cfg.task.name != "contents":
-        raise ValueError(f"task.contents_overrides must compose a task=contents run, got {overrides}")
+        raise ConfigError(f"task.contents_overrides must compose a task=contents run, got {overrides}")
     (run_dir / ".hydra").mkdir(parents=True, exist_ok=True)
     write_text(run_dir / ".hydra" / "config.yaml", OmegaConf.to_yaml(contents_cfg))
     log.info("no task.contents_run: training the default contents model first, into %s", run_dir)
@@ -104,7 +105,7 @@ class SortJob:
 
     def __init__(self, cfg: DictConfig) -> None:
         if cfg.cv.kind != "random":
-            raise ValueError(
+            raise ConfigError(
                 f"task=sort splits the scenes at random (cv=scenes), not cv.kind={cfg.cv.kind!r}"
             )
         self.cfg = cfg
@@ -120,7 +121,7 @@ class SortJob:
             contents_run = train_default_contents(cfg, run_dir / "contents")
         self.ears = ContentsEars(contents_run)
         if not self.ears.knows_fill and any(i.template == 4 for i in data.instructions):
-            raise ValueError(
+            raise ConfigError(
                 f"task.contents_run={contents_run} was trained with target={self.ears.target}: the <weight> "
                 "instructions (template 4) need a target=content_fill run"
             )
