@@ -4,7 +4,7 @@
 VENV ?= .venv
 PY := $(VENV)/bin/python
 ARGS ?=
-# pytest-xdist processes for `make test` (auto: one per core)
+# pytest-xdist processes for `make test` (auto: one per core; 0: the suite in this one process)
 TEST_WORKERS ?= auto
 
 # The clone's record that it installed itself into $(VENV): train, test and lint run pip only without

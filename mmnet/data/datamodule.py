@@ -37,7 +37,8 @@ class FoldDataModule(lightning.LightningDataModule):
     Args:
         batch_size: examples per batch.
         num_workers: loader worker processes; 0 loads in the main process.
-        pin_memory: pin batches for faster host-to-device copies.
+        pin_memory: pin batches for faster host-to-GPU copies; ignored where CUDA is not available (on a
+            CPU there is no copy to speed up, and torch warns of each pinning loader).
         seed: seeds the training order and the workers.
         collate: the batch collation (default: torch's, which stacks equal-shaped tensors).
 
@@ -107,7 +108,7 @@ class FoldDataModule(lightning.LightningDataModule):
             shuffle=shuffle,
             collate_fn=self.collate,
             num_workers=self.num_workers,
-            pin_memory=self.pin_memory,
+            pin_memory=self.pin_memory and torch.cuda.is_available(),
             worker_init_fn=seed_worker,
             generator=generator,
             persistent_workers=self.num_workers > 0,

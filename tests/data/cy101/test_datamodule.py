@@ -163,6 +163,18 @@ def test_eval_loaders_keep_row_order(features, fold):
     assert [i for b in dm.test_dataloader() for i in b["index"].tolist()] == fold.test.tolist()
 
 
+@pytest.mark.parametrize("cuda", [False, True])
+def test_loaders_pin_memory_only_where_cuda_is(features, fold, monkeypatch, cuda):
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: cuda)
+    dm = ExplorationDataModule(features, fold, pin_memory=True)
+    dm.setup("fit")
+    assert dm.train_dataloader().pin_memory is cuda
+    assert (
+        ExplorationDataModule(features, fold, pin_memory=False).loader("val", shuffle=False).pin_memory
+        is False
+    )
+
+
 def test_workers_give_the_same_batches(features, fold):
     assert loader_order(features, fold, seed=3, num_workers=2) == loader_order(features, fold, seed=3)
 
