@@ -152,9 +152,8 @@ def test_the_smoke_experiment_composes_for_every_family(family):
     cfg = _compose([f"task={family}", "experiment=smoke"])
     assert (cfg.task.name, list(cfg.cv.folds), cfg.trainer.max_epochs) == (family, [0], 2)
     assert schema_problems(cfg) == []
-    family_part = CONF / "experiment_for" / f"{family}_smoke.yaml"
-    if family_part.is_file():  # the family's own small data
-        assert "smoke" in cfg.data.root
+    assert (CONF / "experiment_for" / f"{family}_smoke.yaml").is_file()  # the family's own small data
+    assert "smoke" in cfg.data.root
 
 
 def test_evaluate_config_is_typed_by_its_schema():
