@@ -89,8 +89,9 @@ class FeatureCache:
         """Open the entry for these recordings, building it first when absent or stale.
 
         Raises:
-            mmnet.data.problems.DatasetError: for unreadable input when ``on_bad == "error"``; no entry
-                is left behind.
+            mmnet.data.problems.DatasetError: for unreadable input when ``on_bad == "error"``, naming
+                the reader's invalid files that it deferred (``index.invalid``) with those the full
+                read finds; no entry is left behind.
         """
         path = self.entry(dataset, behavior, settings, index)
         recordings = tuple(r for r in index.recordings if r.behavior == behavior.name)
@@ -99,12 +100,13 @@ class FeatureCache:
         meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
         if meta.get("fingerprint") == fingerprint:
             # an entry built with on_bad=skip left recordings out: that must not pass silently under "error"
-            triage([Problem(**p) for p in meta["skipped"]], on_bad)
+            left_out = [Problem(**{**p, "path": Path(p["path"])}) for p in meta["skipped"]]
+            triage(list(dict.fromkeys([*left_out, *index.invalid])), on_bad)
             log.info("feature cache hit: %s", path)
         else:
             if meta_path.is_file():
                 log.info("feature cache stale (input files changed): rebuilding %s", path)
-            self._build(path, behavior, settings, recordings, fingerprint, index.skipped, on_bad)
+            self._build(path, behavior, settings, recordings, fingerprint, index, on_bad)
         return open_entry(path)
 
     def _build(
@@ -114,7 +116,7 @@ class FeatureCache:
         settings: ExplorationFeatures,
         recordings: tuple[Recording, ...],
         fingerprint: str,
-        skipped: tuple[Problem, ...],
+        index: Index,
         on_bad: OnBad,
     ) -> None:
         started = time.perf_counter()
@@ -125,7 +127,7 @@ class FeatureCache:
         try:
             arrays = self._allocate(tmp, behavior.modalities, len(recordings), lengths, settings)
             problems = self._fill(arrays, recordings, behavior.modalities, n_frames, settings)
-            dropped = triage(problems, on_bad)
+            dropped = triage(sorted([*index.invalid, *problems], key=lambda p: str(p.path)), on_bad)
             bad_rows = {i for i, r in enumerate(recordings) if r.id in {p.recording for p in dropped}}
             keep = [i for i in range(len(recordings)) if i not in bad_rows]
             if bad_rows:
@@ -151,7 +153,7 @@ class FeatureCache:
                 "lengths": lengths,
                 "rates_hz": settings.rates_hz(),
                 "fingerprint": fingerprint,
-                "skipped": [p.as_dict() for p in (*skipped, *dropped)],
+                "skipped": [p.as_dict() for p in (*index.skipped, *dropped)],
                 "build_seconds": round(time.perf_counter() - started, 2),
             }
             (tmp / "meta.json").write_text(json.dumps(meta, indent=2))

@@ -75,6 +75,9 @@ class Index:
     root: Path
     recordings: tuple[Recording, ...]
     skipped: tuple[Problem, ...] = ()
+    invalid: tuple[Problem, ...] = ()
+    """Invalid recordings left out and not yet reported (`read_cy101`'s ``defer_invalid``): the feature
+    cache raises them with what its full read finds."""
 
     def summary(self) -> dict:
         by_behavior: dict[str, int] = defaultdict(int)
@@ -317,11 +320,16 @@ def validate(recording: Recording, behavior: Behavior) -> tuple[Recording, list[
     return filled, problems
 
 
-def read_cy101(root: Path | str, behaviors: list[Behavior], on_bad: OnBad = "error") -> Index:
+def read_cy101(
+    root: Path | str, behaviors: list[Behavior], on_bad: OnBad = "error", defer_invalid: bool = False
+) -> Index:
     """Index and validate a CY101 root for the given behaviors.
 
     Recordings with a missing file are skipped with a warning naming them; invalid content raises
     `mmnet.data.problems.DatasetError` naming every offending path, unless ``on_bad == "skip"``.
+    ``defer_invalid`` (with ``on_bad == "error"``): the invalid recordings are left out and kept in
+    ``Index.invalid`` instead, for `mmnet.data.cy101.cache.FeatureCache.load` to raise together with what
+    its full read of the others finds, so that one error names every offending file.
     """
     root = Path(root)
     recordings, problems = find_recordings(root, behaviors)
@@ -331,12 +339,14 @@ def read_cy101(root: Path | str, behaviors: list[Behavior], on_bad: OnBad = "err
         filled, found = validate(recording, by_name[recording.behavior])
         checked.append(filled)
         problems.extend(found)
-    skipped = triage(problems, on_bad)
-    bad_ids = {p.recording for p in skipped}
+    deferred = [p for p in problems if p.kind == "invalid"] if defer_invalid and on_bad == "error" else []
+    skipped = triage([p for p in problems if p not in deferred], on_bad)
+    bad_ids = {p.recording for p in (*skipped, *deferred)}
     kept = tuple(r for r in checked if r.id not in bad_ids and r.object not in bad_ids)
     if not kept:
+        triage(deferred, on_bad)  # raises for the invalid ones, if any
         raise FileNotFoundError(f"{root}: no usable recordings of {', '.join(by_name)}")
-    return Index(root, kept, tuple(skipped))
+    return Index(root, kept, tuple(skipped), tuple(deferred))
 
 
 # Stream readers: the full reads that features need. Each raises InvalidFile naming the path.

@@ -74,7 +74,8 @@ def load_features(cfg: DictConfig) -> tuple[Behavior, Index, FeatureSet]:
     b = _behavior(cfg)
     if generates(cfg.data):
         _ensure_synthetic(cfg, b)
-    index = read_cy101(cfg.data.root, [b], on_bad=cfg.data.on_bad)
+    # the reader's invalid files are raised by the cache with those its full read finds: one error for all
+    index = read_cy101(cfg.data.root, [b], on_bad=cfg.data.on_bad, defer_invalid=True)
     settings = ExplorationFeatures(**OmegaConf.to_container(cfg.data.features))
     cache = FeatureCache(cfg.cache_dir, workers=cfg.workers or None, progress=cfg.progress)
     return b, index, cache.load(cfg.data.name, b, settings, index, on_bad=cfg.data.on_bad)

@@ -71,7 +71,9 @@ FEW = ("ball_base", "can_arizona", "cup_isu", "cup_metal")
 
 def few(index: Index) -> Index:
     """The index cut down to a few recordings (damaged ones among them), to keep cache builds quick."""
-    return Index(index.root, tuple(r for r in index.recordings if r.object in FEW), index.skipped)
+    return Index(
+        index.root, tuple(r for r in index.recordings if r.object in FEW), index.skipped, index.invalid
+    )
 
 
 def load(cache_root: Path, index: Index, on_bad: str = "error"):
@@ -369,6 +371,29 @@ def test_two_invalid_files_on_full_read_are_named_in_one_error(tiny_copy, tmp_ca
     features = load(tmp_cache, index, on_bad="skip")
     assert {p["recording"] for p in features.meta["skipped"]} == {rid("cup_metal"), rid("ball_base")}
     assert sorted(features.objects) == sorted(set(FEW) - {"cup_metal", "ball_base"})
+
+
+def test_the_readers_and_the_full_reads_invalid_files_are_named_in_one_error(tiny_copy, tmp_cache):
+    """What the training job does (`mmnet.data.cy101.prepare`): the reader defers its invalid files to
+    the cache, which raises them with the ones its full read finds, so one run names them all."""
+    wav = wav_of(tiny_copy, "cup_isu")
+    cut_in_half(wav)
+    drop_a_column(tiny_copy)
+    with pytest.raises(DatasetError) as excinfo:  # the reader alone raises its own at once
+        read_cy101(tiny_copy, [HOLD])
+    assert [p.path for p in excinfo.value.problems] == [wav]
+    index = few(read_cy101(tiny_copy, [HOLD], defer_invalid=True))
+    assert [p.path for p in index.invalid] == [wav]
+    assert rid("cup_isu") not in {r.id for r in index.recordings}
+    with pytest.raises(DatasetError) as excinfo:
+        load(tmp_cache, index)
+    assert sorted(str(p.path) for p in excinfo.value.problems) == sorted(
+        [str(wav), str(torques_of(tiny_copy, "cup_metal"))]
+    )
+    assert str(excinfo.value).startswith("2 invalid input(s):")
+    assert_no_entry(tmp_cache)
+    skipping = read_cy101(tiny_copy, [HOLD], on_bad="skip", defer_invalid=True)
+    assert skipping.invalid == () and wav in {p.path for p in skipping.skipped}  # skip defers nothing
 
 
 # 3. on_bad other than error/skip.
