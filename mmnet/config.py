@@ -15,12 +15,13 @@ composed node is typed.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 from dataclasses import dataclass, field
 from typing import Any
 
 from hydra.core.config_store import ConfigStore
-from omegaconf import MISSING, OmegaConf
+from omegaconf import MISSING, DictConfig, OmegaConf
 
 from mmnet.data.cy101.features import ExplorationFeatures
 from mmnet.data.cy101.handcrafted import HandcraftedFeatures
@@ -586,6 +587,23 @@ SCHEMAS: dict[str, type] = {
 """ConfigStore name -> schema. All are stored at the ConfigStore's root, in no config group, so that no
 group's ``--help`` choices list them; a YAML in a group includes its schema with an absolute path into
 its own package: ``- /<name>@_here_``."""
+
+
+def unknown_keys(cfg: DictConfig, prefix: str = "") -> list[str]:
+    """The keys of ``cfg`` (dotted, from its root) that a node typed by a dataclass schema does not
+    declare: only a ``+key=value`` override adds such a key (``+trainer.max_epoch=3`` gives
+    ``trainer.max_epoch``), and nothing reads it."""
+    schema = OmegaConf.get_type(cfg)
+    declared = {f.name for f in dataclasses.fields(schema)} if dataclasses.is_dataclass(schema) else None
+    found = []
+    for key in cfg:
+        if declared is not None and key not in declared:
+            found.append(f"{prefix}{key}")
+            continue
+        node = cfg._get_node(key)
+        if isinstance(node, DictConfig) and not node._is_missing() and not node._is_none():
+            found += unknown_keys(node, f"{prefix}{key}.")
+    return found
 
 
 def digest(text: str) -> str:

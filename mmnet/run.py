@@ -18,6 +18,7 @@ from hydra.types import RunMode
 from omegaconf import DictConfig
 from omegaconf.errors import MissingMandatoryValue
 
+from mmnet.config import unknown_keys
 from mmnet.data.problems import DatasetError
 from mmnet.errors import ConfigError
 from mmnet.tasks.allocator import reuse_freed_memory
@@ -82,10 +83,16 @@ def train(cfg: DictConfig, output_dir: Path | str | None = None) -> dict:
     other job's tasks are runnable (`mmnet.tasks.parallel.OtherTasks`).
 
     Raises:
-        ConfigError: for an unknown ``task.name``, or a GPU asked for where CUDA has none.
+        ConfigError: for an unknown ``task.name``, a key no schema declares (`mmnet.config.unknown_keys`),
+            or a GPU asked for where CUDA has none.
     """
     if cfg.task.name not in JOBS:
         raise ConfigError(f"task.name={cfg.task.name!r}: expected one of {sorted(JOBS)}")
+    if unknown := unknown_keys(cfg):
+        raise ConfigError(
+            f"{', '.join(unknown)}: no such key, so nothing would read it (a +key=value override adds a "
+            "key; to set one the config has, leave out the +; python train.py --cfg job lists them)"
+        )
     if cfg.trainer.accelerator in ("gpu", "cuda") and not torch.cuda.is_available():
         raise ConfigError(
             f"trainer.accelerator={cfg.trainer.accelerator}: this machine has no CUDA device; leave out "

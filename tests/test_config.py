@@ -145,6 +145,7 @@ def test_every_option_composes_typed_by_its_schema(group, option):
     if group in ("data", "model"):
         assert cfg[group].name == option  # the file was picked, not the task's default
     assert schema_problems(cfg) == []
+    assert schemas.unknown_keys(cfg) == []
 
 
 @pytest.mark.parametrize("family", sorted(FAMILY_SCHEMAS))
@@ -227,3 +228,12 @@ def test_sorting_trains_in_bf16_only_where_bfloat16_is_fast(monkeypatch, units):
         assert compose_train(["task=sort", *gpu]).trainer.precision == "bf16-mixed"
     monkeypatch.setattr(torch.cuda, "is_available", lambda: True)  # accelerator auto picks the GPU
     assert compose_train(["task=sort"]).trainer.precision == "bf16-mixed"
+
+
+def test_a_key_added_with_a_plus_that_no_schema_declares_is_named():
+    """`mmnet.run.train` refuses these before anything runs; every shipped config has none."""
+    cfg = _compose(["+trainer.max_epoch=3", "+foo=1", "+model.vision.hiden=2"])
+    assert sorted(schemas.unknown_keys(cfg)) == ["foo", "model.vision.hiden", "trainer.max_epoch"]
+    assert schemas.unknown_keys(_compose(["experiment=paper"])) == []
+    for family in sorted(FAMILY_SCHEMAS):
+        assert schemas.unknown_keys(_compose([f"task={family}", "experiment=smoke"])) == []

@@ -249,3 +249,12 @@ def test_the_reported_errors_are_bad_config_values_and_missing_ones_not_faults(m
     monkeypatch.setenv("HYDRA_FULL_ERROR", "1")
     with pytest.raises(ConfigError), reported_errors():
         raise ConfigError("model.kind='x': expected ...")
+
+
+def test_a_key_no_schema_declares_is_refused_before_anything_runs(tmp_path):
+    from mmnet.errors import ConfigError
+
+    cfg = compose_train(["+trainer.max_epoch=3", "data=cy101", f"data.root={tmp_path / 'absent'}"])
+    with pytest.raises(ConfigError, match=r"^trainer\.max_epoch: no such key"):
+        train(cfg, tmp_path / "run")
+    assert list(tmp_path.iterdir()) == []
