@@ -164,6 +164,10 @@ def test_bad_input_is_a_clear_error(runs, tiny_root, tmp_path):
         predictor.predict(RawRecording(frames=np.zeros((3, 90, 120), np.uint8)))
     with pytest.raises(ValueError, match="audio must be mono samples"):
         predictor.predict(RawRecording(np.zeros((2, 90, 120, 3), np.uint8), np.zeros((10, 2)), 44100.0))
+    with pytest.raises(FileNotFoundError, match=f"a folder; expected a checkpoint file such as {checkpoint}"):
+        load_task(runs["hold"])  # what export.py, which takes one file, is given a run folder
+    with pytest.raises(FileNotFoundError, match="absent.ckpt: no such checkpoint file"):
+        load_task(tmp_path / "absent.ckpt")
     corrupt = tmp_path / "corrupt.ckpt"
     corrupt.write_bytes(checkpoint.read_bytes()[:1000])
     with pytest.raises(ValueError, match="corrupt.ckpt: not a readable checkpoint"):

@@ -196,6 +196,10 @@ def load_task(path: Path | str) -> CategorizeTask:
         ValueError: for a file that is not a readable checkpoint, or another task family's checkpoint.
     """
     path = Path(path)
+    if path.is_dir():
+        found = sorted(path.glob("fold*/checkpoints/best.ckpt")) or sorted(path.glob("**/best.ckpt"))
+        example = f" such as {found[0]}" if found else ""
+        raise FileNotFoundError(f"{path}: a folder; expected a checkpoint file{example}")
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such checkpoint file")
     try:

@@ -99,7 +99,11 @@ def _scenes(args: argparse.Namespace) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m mmnet.data.synth", description=__doc__)
+    parser = argparse.ArgumentParser(
+        prog="python -m mmnet.data.synth",
+        description=__doc__.replace("``", ""),  # the docstring's literals, as plain command lines
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     sub = parser.add_subparsers(dest="dataset", required=True)
     explore = sub.add_parser("explore", help="CY101-layout exploration recordings (vision, audio, haptic)")
     explore.add_argument("--out", required=True, help="dataset root to write")
