@@ -10,7 +10,7 @@ defaults:
   - _self_
 
 checkpoint: ???      # a checkpoint file, a run folder, or a list of them (one per behavior)
-recording: ???       # a CY101 execution folder (.../exec_<k>/<behavior>), or .../exec_<k> for several behaviors
+recording: ???       # a CY101 execution folder (.../exec_<k>/<behavior>), or .../exec_<k> (needed for several behaviors)
 top_k: 5
 ensemble: false      # a run folder: the mean of every fold's best checkpoint instead of the best fold's
 allow_missing: false # predict without a modality the recording lacks (models trained with modality dropout)

@@ -539,8 +539,8 @@ class EvaluateConfig:
 class PredictConfig:
     """``conf/predict.yaml``: ``checkpoint`` a fold's checkpoint file or a run folder (its best fold by
     validation accuracy, or with ``ensemble`` the mean of its folds), or a list of them, one per behavior,
-    whose probabilities multiply; ``recording`` a CY101 execution folder of that behavior, or with several
-    checkpoints the folder holding their behavior folders (``.../exec_<k>``). ``stream`` replays the
+    whose probabilities multiply; ``recording`` a CY101 execution folder of that behavior, or the folder
+    holding the behavior folders (``.../exec_<k>``), which several checkpoints need. ``stream`` replays the
     recording through `~mmnet.predict.Predictor.stream`, ``update_s`` of it per update."""
 
     checkpoint: Any = MISSING

@@ -128,6 +128,12 @@ def test_the_command_prints_a_table_or_json_and_combines_behaviors(runs, tiny_ro
     out = json.loads(done.stdout)
     assert [t["class"] for t in out["top"]] == [c for c, _ in expected.top(2)]
     assert out["behaviors"] == ["hold", "tap"] and len(out["checkpoints"]) == 2
+    one = _predict_cli(
+        f"checkpoint={runs['hold']}", f"recording={execution}", "--json"
+    )  # exec_<k> for one too
+    assert one.returncode == 0, one.stderr
+    alone = Predictor.load(runs["hold"]).predict(execution / "hold")
+    assert json.loads(one.stdout)["top"] == alone.as_dict(5)["top"]
     table = _predict_cli(f"checkpoint={runs['hold']}", f"recording={execution / 'hold'}", "ensemble=true")
     assert table.returncode == 0, table.stderr
     assert (

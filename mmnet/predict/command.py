@@ -28,13 +28,10 @@ def predict_from_config(cfg) -> dict:
     predictors = [Predictor.load(c, cfg.ensemble, cfg.device) for c in checkpoints]
     if cfg.stream:
         return stream_from_config(cfg, predictors[0])
-    recording = Path(cfg.recording)
-    predictions = []
-    for predictor in predictors:
-        folder = recording
-        if len(predictors) > 1:
-            folder = recording / behavior(predictor.behavior).folder
-        predictions.append(predictor.predict(folder, cfg.allow_missing))
+    several = len(predictors) > 1
+    predictions = [
+        p.predict(_behavior_folder(cfg.recording, p, several), cfg.allow_missing) for p in predictors
+    ]
     result = combine(predictions) if len(predictions) > 1 else predictions[0]
     out = result.as_dict(cfg.top_k) | {"checkpoints": [p.where for p in predictors]}
     if cfg.json:
@@ -42,6 +39,14 @@ def predict_from_config(cfg) -> dict:
     else:
         _print_table(result, predictors, cfg.top_k)
     return out
+
+
+def _behavior_folder(recording: str | Path, predictor: Predictor, several: bool = False) -> Path:
+    """The execution folder of the predictor's behavior: its subfolder of ``recording`` (an ``exec_<k>``
+    folder holding every behavior) with ``several`` predictors or where it exists, else ``recording``."""
+    recording = Path(recording)
+    inside = recording / behavior(predictor.behavior).folder
+    return inside if several or inside.is_dir() else recording
 
 
 def _print_table(result: Prediction, predictors: Sequence[Predictor], k: int) -> None:
@@ -63,12 +68,13 @@ def _print_table(result: Prediction, predictors: Sequence[Predictor], k: int) ->
 def stream_from_config(cfg, predictor: Predictor) -> dict:
     """``predict.py stream=true``: replay the recording (`mmnet.predict.stream.replay`), print the estimate
     and latency of each update, then the whole recording's prediction and the latencies' p50 and p95."""
-    streams = read_streams(cfg.recording, predictor.preprocessing, predictor.modalities)
+    recording = _behavior_folder(cfg.recording, predictor)
+    streams = read_streams(recording, predictor.preprocessing, predictor.modalities)
     timeline = Timeline.of(streams, predictor.preprocessing) if cfg.known_length else None
     stream = predictor.stream(duration_s=cfg.duration_s, timeline=timeline)
     console = Console(quiet=cfg.json, soft_wrap=True)
     console.print(
-        f"{predictor.behavior}: {', '.join(predictor.where)}; replaying {cfg.recording} every "
+        f"{predictor.behavior}: {', '.join(predictor.where)}; replaying {recording} every "
         f"{cfg.update_s * 1e3:.0f} ms{' at its real rate' if cfg.realtime else ''}, over "
         f"{stream.timeline.duration_s:.2f} s ({'its own length' if cfg.known_length else 'expected'})"
     )
@@ -89,7 +95,7 @@ def stream_from_config(cfg, predictor: Predictor) -> dict:
                 "latency_ms": estimate.latency_s * 1e3,
             }
         )
-    final = replace(stream.finish(cfg.allow_missing), source=str(cfg.recording))
+    final = replace(stream.finish(cfg.allow_missing), source=str(recording))
     latencies = np.array([u["latency_ms"] for u in updates])
     summary = {"p50": float(np.percentile(latencies, 50)), "p95": float(np.percentile(latencies, 95))}
     out = {"updates": updates, "final": final.as_dict(cfg.top_k), "latency_ms": summary}
