@@ -35,9 +35,8 @@ def evaluate(cfg: DictConfig, load_batches: LoadTestBatches | None = None) -> di
             run's config and data).
 
     Returns:
-        file name -> path of every file written.
-
-    The log records of the reports go to the console and to ``<run_dir>/report/evaluate.log``.
+        file name -> path of every file written (besides ``evaluate.log``, which gets the log records
+        of the reports, as the console does).
 
     Raises:
         FileNotFoundError: naming ``run_dir`` when it does not exist or holds no ``results.json``.

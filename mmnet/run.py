@@ -160,14 +160,11 @@ def reported_errors(*also: type[Exception]) -> Iterator[None]:
     ValueError)."""
     try:
         yield
-    except MissingMandatoryValue as error:
+    except (MissingMandatoryValue, DatasetError, FileNotFoundError, ConfigError, *also) as error:
         if os.environ.get("HYDRA_FULL_ERROR") == "1":
             raise
-        key = error.full_key
-        print(f"Error: {key} has no value: give it on the command line ({key}=...)", file=sys.stderr)
-        raise SystemExit(1) from None
-    except (DatasetError, FileNotFoundError, ConfigError, *also) as error:
-        if os.environ.get("HYDRA_FULL_ERROR") == "1":
-            raise
-        print(f"Error: {error}", file=sys.stderr)
+        message = str(error)
+        if isinstance(error, MissingMandatoryValue):
+            message = f"{error.full_key} has no value: give it on the command line ({error.full_key}=...)"
+        print(f"Error: {message}", file=sys.stderr)
         raise SystemExit(1) from None

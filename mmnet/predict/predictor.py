@@ -197,7 +197,7 @@ def load_task(path: Path | str) -> CategorizeTask:
     """
     path = Path(path)
     if path.is_dir():
-        found = sorted(path.glob("fold*/checkpoints/best.ckpt")) or sorted(path.glob("**/best.ckpt"))
+        found = sorted(path.glob("fold*/checkpoints/best.ckpt"))  # a run folder's
         example = f" such as {found[0]}" if found else ""
         raise FileNotFoundError(f"{path}: a folder; expected a checkpoint file{example}")
     if not path.is_file():
