@@ -15,7 +15,7 @@ from pathlib import Path
 import torch
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import MissingMandatoryValue
 
 from mmnet.config import unknown_keys
@@ -28,6 +28,7 @@ from mmnet.tasks.contents.job import ContentsJob
 from mmnet.tasks.folds import cross_validate
 from mmnet.tasks.segment.job import SegmentJob
 from mmnet.tasks.sort.job import SortJob
+from mmnet.tasks.trainer import EARLY_STOPPING_NEEDS_VALIDATION
 
 JOBS = {
     "categorize": CategorizeJob,
@@ -84,7 +85,7 @@ def train(cfg: DictConfig, output_dir: Path | str | None = None) -> dict:
 
     Raises:
         ConfigError: for an unknown ``task.name``, a key no schema declares (`mmnet.config.unknown_keys`),
-            or a GPU asked for where CUDA has none.
+            early stopping without validation, or a GPU asked for where CUDA has none.
     """
     if cfg.task.name not in JOBS:
         raise ConfigError(f"task.name={cfg.task.name!r}: expected one of {sorted(JOBS)}")
@@ -93,6 +94,9 @@ def train(cfg: DictConfig, output_dir: Path | str | None = None) -> dict:
             f"{', '.join(unknown)}: no such key, so nothing would read it (a +key=value override adds a "
             "key; to set one the config has, leave out the +; python train.py --cfg job lists them)"
         )
+    no_validation = OmegaConf.select(cfg, "cv.validation") == "none"
+    if no_validation and OmegaConf.select(cfg, "callbacks.early_stopping.enabled"):
+        raise ConfigError(EARLY_STOPPING_NEEDS_VALIDATION)  # before any data is read (the fold's too)
     if cfg.trainer.accelerator in ("gpu", "cuda") and not torch.cuda.is_available():
         raise ConfigError(
             f"trainer.accelerator={cfg.trainer.accelerator}: this machine has no CUDA device; leave out "

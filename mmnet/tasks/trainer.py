@@ -70,6 +70,11 @@ class _NoAdvertisement(logging.Filter):
 _NO_ADVERTISEMENT = _NoAdvertisement()
 
 
+EARLY_STOPPING_NEEDS_VALIDATION = (
+    "callbacks.early_stopping needs validation; cv.validation=none trains a fixed number of epochs"
+)
+
+
 def quiet_lightning() -> None:
     """Silence what a user cannot act on: Lightning's cloud-logger tip, and torch's ``LeafSpec``
     deprecation warning that Lightning's own code triggers (idempotent)."""
@@ -99,9 +104,7 @@ def make_trainer(cfg: DictConfig, fold_dir: Path, monitor: str | None, mode: str
     t = cfg.trainer
     checkpoints = fold_dir / "checkpoints"
     if monitor is None and cfg.callbacks.early_stopping.enabled:
-        raise ConfigError(
-            "callbacks.early_stopping needs validation; cv.validation=none trains a fixed number of epochs"
-        )
+        raise ConfigError(EARLY_STOPPING_NEEDS_VALIDATION)
     callbacks = [
         RandomStates(),
         LearningRateMonitor(logging_interval="epoch"),

@@ -56,3 +56,4 @@ def test_no_validation_refuses_early_stopping(tiny_root, tmp_path):
     cfg = compose_train([*_tiny_overrides(tiny_root, tmp_path / "cache"), *overrides])
     with pytest.raises(ValueError, match="early_stopping needs validation"):
         train(cfg, tmp_path / "run")
+    assert list(tmp_path.iterdir()) == []  # refused before any data was read or cached
