@@ -52,16 +52,17 @@ def _behavior_folder(recording: str | Path, predictor: Predictor, several: bool 
 def _print_table(result: Prediction, predictors: Sequence[Predictor], k: int) -> None:
     from rich.table import Table
 
-    table = Table(title=f"{result.source}", caption=f"modalities used: {', '.join(result.modalities)}")
+    table = Table(caption=f"modalities used: {', '.join(result.modalities)}")
     table.add_column("rank", justify="right")
     table.add_column("category")
     table.add_column("probability", justify="right")
     for rank, (name, p) in enumerate(result.top(k), start=1):
         table.add_row(str(rank), name, f"{p:.3f}")
-    console = Console()
+    console = Console(soft_wrap=True)  # paths whole, not broken at the terminal's width
     for predictor in predictors:
         what = "ensemble of " if len(predictor.where) > 1 else ""
         console.print(f"{predictor.behavior}: {what}{', '.join(predictor.where)}")
+    console.print(f"recording: {result.source}")
     console.print(table)
 
 
