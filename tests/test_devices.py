@@ -8,6 +8,7 @@ import copy
 import pytest
 import torch
 import torch.nn.functional as F
+from lightning.fabric.utilities.apply_func import move_data_to_device
 
 from mmnet.data.cy101.datamodule import ExplorationDataModule
 from mmnet.data.cy101.prepare import prepare_data
@@ -17,10 +18,6 @@ from mmnet.tasks.folds import model_options
 from tests.configs import compose_train
 from tests.devices import DEVICES
 from tests.test_train_entry import SMALL_MODEL, _tiny_overrides
-
-
-def _to(batch: dict, device: str) -> dict:
-    return {k: v.to(device) if torch.is_tensor(v) else v for k, v in batch.items()}
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +40,7 @@ def test_the_fusion_network_and_its_gradients_match_the_cpu(fusion, device):
     moved = copy.deepcopy(task).to(device)
     logits = {}
     grads = {}
-    for name, model, inputs in (("cpu", task, batch), (device, moved, _to(batch, device))):
+    for name, model, inputs in (("cpu", task, batch), (device, moved, move_data_to_device(batch, device))):
         model.zero_grad()
         out = model(inputs)
         F.cross_entropy(out, inputs["label"]).backward()
@@ -52,7 +49,7 @@ def test_the_fusion_network_and_its_gradients_match_the_cpu(fusion, device):
     torch.testing.assert_close(logits[device], logits["cpu"], rtol=1e-4, atol=1e-4)
     for a, b in zip(grads[device], grads["cpu"], strict=True):
         torch.testing.assert_close(a, b, rtol=1e-3, atol=1e-4)
-    probs = moved.probabilities(_to(batch, device), [0.5, 1.0])
+    probs = moved.probabilities(move_data_to_device(batch, device), [0.5, 1.0])
     assert probs.device.type == torch.device(device).type
     torch.testing.assert_close(probs.cpu(), task.probabilities(batch, [0.5, 1.0]), rtol=1e-4, atol=1e-5)
 

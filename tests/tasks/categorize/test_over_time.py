@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
+from lightning.fabric.utilities.apply_func import move_data_to_device
 
 from mmnet.data.cy101.datamodule import ExplorationDataModule
 from mmnet.data.cy101.prepare import prepare_data
@@ -80,7 +81,7 @@ def test_bfloat16_autocast_keeps_the_float32_predictions(fusion_batch, device):
     CUDA this is `trainer=gpu`'s bf16-mixed."""
     task, batch = fusion_batch
     task = copy.deepcopy(task).to(device).train()
-    batch = {k: v.to(device) if torch.is_tensor(v) else v for k, v in batch.items()}
+    batch = move_data_to_device(batch, device)
     optimizer = torch.optim.Adam(task.parameters(), lr=1e-2)
     for _ in range(30):
         optimizer.zero_grad()
