@@ -11,12 +11,14 @@ import hydra
 from omegaconf import DictConfig
 
 import mmnet.config  # noqa: F401  (registers the schemas)
-from mmnet.predict import predict_from_config
-from mmnet.run import reported_errors
+from mmnet.cli import reported_errors
 
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="predict")
 def main(cfg: DictConfig) -> None:
+    # imported here, not above, so that --help and a mistyped override answer before torch and Lightning load
+    from mmnet.predict import predict_from_config
+
     with reported_errors(ValueError):
         predict_from_config(cfg)
 

@@ -10,6 +10,12 @@ eval:
   example: null     # OBJECT/EXEC whose category estimates over time are plotted (Fig. 7); null: the first
 
 hydra:
+  help:
+    header: |
+      evaluate.py: tables and figures of a finished run or sweep, written to <run_dir>/report/.
+
+        python evaluate.py run_dir=outputs/categorize/cy101_synth/fusion/shake/<date_time>
+        python evaluate.py run_dir=multirun/categorize/cy101_synth/<date_time> ablation=false
   run:
     dir: .                   # Hydra writes nothing itself: no outputs/ folder, nothing under a mistyped run_dir
   output_subdir: null

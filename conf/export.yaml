@@ -1,4 +1,4 @@
-# Export a categorization checkpoint: python export.py checkpoint=.../fold0/checkpoints/best.ckpt format=onnx|torchscript [out=FILE]
+# Export a categorization checkpoint; the usage is hydra.help.header below (python export.py --help).
 defaults:
   - export_schema
   - override hydra/job_logging: none
@@ -10,6 +10,11 @@ format: onnx      # onnx or torchscript
 out: null         # null: beside the checkpoint (best.onnx, best.pt)
 
 hydra:
+  help:
+    header: |
+      export.py: write a categorization checkpoint as a model file that runs without mmnet.
+
+        python export.py checkpoint=<run>/fold0/checkpoints/best.ckpt format=onnx|torchscript [out=FILE]
   run:
     dir: .
   output_subdir: null

@@ -1,8 +1,4 @@
-# Classify one recording with a trained checkpoint:
-#   python predict.py checkpoint=outputs/categorize/.../fold0/checkpoints/best.ckpt recording=data/cy101_synth/rc_data/<object>/trial_1/exec_1/shake [top_k=5] [--json]
-#   python predict.py checkpoint=<run folder> [ensemble=true] recording=...          # best fold, or all folds averaged
-#   python predict.py 'checkpoint=[<shake run>,<drop run>]' recording=.../exec_1      # behaviors combined
-#   python predict.py checkpoint=... recording=... stream=true                       # anytime estimates every 100 ms
+# Classify one recording with a trained checkpoint; the usage is hydra.help.header below (python predict.py --help).
 defaults:
   - predict_schema
   - override hydra/job_logging: none
@@ -23,6 +19,14 @@ duration_s: null     # stream: the interaction's expected length (null: the mode
 known_length: false  # stream: lay the grid over the recording's own lengths (the offline truncation's estimates)
 
 hydra:
+  help:
+    header: |
+      predict.py: classify one recording with a trained checkpoint or run folder.
+
+        python predict.py checkpoint=<run folder> recording=<...>/exec_<k>/<behavior> [top_k=5] [--json]
+        python predict.py checkpoint=<run folder> ensemble=true recording=...    # every fold's model averaged
+        python predict.py 'checkpoint=[<shake run>,<drop run>]' recording=<...>/exec_<k>   # behaviors combined
+        python predict.py checkpoint=... recording=... stream=true               # estimates every 100 ms
   run:
     dir: .
   output_subdir: null

@@ -26,6 +26,19 @@ eval:
   time_steps: 10             # test predictions also at 10%, 20%, ... 100% of the interaction
 
 hydra:
+  help:
+    header: |
+      train.py: train and test a model under cross-validation. A run writes its checkpoints, TensorBoard logs,
+      predictions and results.json to outputs/<task>/<data>/<model>/<behavior>/<date_time>/.
+
+        python train.py model=fusion behavior=shake       # the main job (make train)
+        python train.py experiment=smoke                  # the whole path in seconds on a small set, any task
+        python train.py task=segment                      # another family: segment, contents, sort, incremental
+        python train.py -m model=vision,audio,haptic,fusion 'behavior=glob(*)'   # the paper's Table I
+        python train.py -m hparams_search=fusion_optuna   # tuning on the validation objects, resumable
+        python evaluate.py run_dir=<run or sweep folder>  # its tables and figures
+
+      experiment_for is not set by hand: experiment picks its part for the task family.
   run:
     dir: outputs/${task.name}/${data.name}/${model.name}/${task.label}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:

@@ -7,19 +7,14 @@ preparation and fold body to the one fold loop, `mmnet.tasks.folds.cross_validat
 from __future__ import annotations
 
 import os
-import sys
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 
 import torch
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
-from omegaconf.errors import MissingMandatoryValue
 
 from mmnet.config import unknown_keys
-from mmnet.data.problems import DatasetError
 from mmnet.errors import ConfigError
 from mmnet.tasks.allocator import reuse_freed_memory
 from mmnet.tasks.categorize.incremental import IncrementalJob
@@ -153,22 +148,3 @@ def objective(results: dict) -> float | None:
     validation (``cv.validation=none``) or is not a categorization run."""
     value = results.get("val_accuracy") if results else None
     return float(value["mean"]) if value else None
-
-
-@contextmanager
-def reported_errors(*also: type[Exception]) -> Iterator[None]:
-    """Bad input ends an entry point with its message alone (every path and what was expected, and the
-    hint) and exit status 1, not a traceback; ``HYDRA_FULL_ERROR=1`` keeps the traceback. Bad input is a
-    `DatasetError`, a missing file, a `ConfigError` or a mandatory config value left out (``???``);
-    ``also``: more exception types that an entry point raises only for bad input (``predict.py``:
-    ValueError)."""
-    try:
-        yield
-    except (MissingMandatoryValue, DatasetError, FileNotFoundError, ConfigError, *also) as error:
-        if os.environ.get("HYDRA_FULL_ERROR") == "1":
-            raise
-        message = str(error)
-        if isinstance(error, MissingMandatoryValue):
-            message = f"{error.full_key} has no value: give it on the command line ({error.full_key}=...)"
-        print(f"Error: {message}", file=sys.stderr)
-        raise SystemExit(1) from None

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import os
+import subprocess
+import sys
 
 import pytest
 import torch
@@ -139,10 +141,35 @@ def test_every_behavior_config_matches_the_behavior_table():
         assert (cfg.behavior.name, cfg.behavior.folder) == (b.name, b.folder)
 
 
-def test_help_lists_the_groups():
-    done = run_script(CONF.parent / "train.py", "--help", cwd=CONF.parent)
+_HELP_IN_A_NEW_INTERPRETER = """
+import runpy, sys
+for script in ("evaluate.py", "predict.py", "export.py"):
+    runpy.run_path(script, run_name="entry_point")  # their imports only
+sys.argv = ["train.py", "--help"]
+try:
+    runpy.run_path("train.py", run_name="__main__")
+finally:
+    heavy = ("torch", "lightning", "optuna")
+    print("loaded:", *sorted(m for m in heavy if m in sys.modules), file=sys.stderr)
+"""
+
+
+def test_help_lists_the_groups_without_loading_torch():
+    """``--help`` (and a mistyped override, which Hydra rejects before ``main``) answers without loading
+    torch, Lightning or Optuna: the entry points import their work inside ``main``, and mmnet's sweeper
+    plugin, which Hydra imports on every start, imports Optuna when it sweeps. A new interpreter, since the
+    forked ones of `tests.processes` have torch loaded already."""
+    done = subprocess.run(
+        [sys.executable, "-c", _HELP_IN_A_NEW_INTERPRETER],
+        cwd=CONF.parent,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert done.returncode == 0, done.stderr
+    assert done.stderr.splitlines()[-1] == "loaded:"
     out = done.stdout
+    assert out.startswith("train.py: train and test a model under cross-validation")
     for group in ("behavior:", "data:", "cv:", "task:"):
         assert group in out
     # the choices of data: and model: are their YAMLs only; the schemas are stored outside the groups
@@ -230,8 +257,8 @@ def test_a_bad_config_value_ends_with_its_message_before_any_data_is_read(tmp_pa
 def test_the_reported_errors_are_bad_config_values_and_missing_ones_not_faults(monkeypatch, capsys):
     from omegaconf import OmegaConf
 
+    from mmnet.cli import reported_errors
     from mmnet.errors import ConfigError
-    from mmnet.run import reported_errors
 
     monkeypatch.delenv("HYDRA_FULL_ERROR", raising=False)
     with pytest.raises(SystemExit) as ended, reported_errors():

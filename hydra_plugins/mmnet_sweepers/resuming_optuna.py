@@ -17,11 +17,9 @@ import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
-import optuna
 from hydra.core.config_store import ConfigStore
 from hydra_plugins.hydra_optuna_sweeper.config import OptunaSweeperConf
 from hydra_plugins.hydra_optuna_sweeper.optuna_sweeper import OptunaSweeper
-from optuna.trial import TrialState
 
 log = logging.getLogger(__name__)
 
@@ -36,6 +34,9 @@ def resume_study(storage: str | None, study_name: str | None, n_trials: int) -> 
     """
     if storage is None or study_name is None:
         return n_trials, 0
+    import optuna  # here, not above: Hydra imports every plugin module on every start, --help included
+    from optuna.trial import TrialState
+
     try:
         study = optuna.load_study(study_name=study_name, storage=storage)
     except KeyError:  # no such study yet
