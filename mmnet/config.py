@@ -527,7 +527,7 @@ class EvaluateConfig:
     """``conf/evaluate.yaml``: the run or sweep to report on, whether to run the modality ablation, and the
     example of the estimates-over-time plots."""
 
-    run_dir: str = MISSING
+    run_dir: str | None = None
     ablation: bool = True
     eval: EvaluateExampleConfig = field(default_factory=EvaluateExampleConfig)
 

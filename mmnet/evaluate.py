@@ -16,7 +16,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-from mmnet.report.runs import task_of
+from mmnet.report.runs import newest_run, task_of
 from mmnet.tasks.categorize.incremental_report import incremental_report
 from mmnet.tasks.categorize.report import LoadTestBatches, categorize_report
 from mmnet.tasks.contents.report import contents_report
@@ -28,9 +28,11 @@ def evaluate(cfg: DictConfig, load_batches: LoadTestBatches | None = None) -> di
     """Write the report of the run or sweep ``cfg.run_dir`` into ``<run_dir>/report/``.
 
     Args:
-        cfg: ``run_dir`` (a run folder or a sweep of them), ``ablation`` (run the modality ablation of
-            multimodal categorization runs whose checkpoints exist) and ``eval.example`` (the test
-            example ``OBJECT/EXEC`` of the categorization runs' Fig. 7; null: the first).
+        cfg: ``run_dir`` (a run folder or a sweep of them; None: `mmnet.report.runs.newest_run`, the
+            one whose results were written last under ``outputs/`` and ``multirun/``), ``ablation``
+            (run the modality ablation of multimodal categorization runs whose checkpoints exist) and
+            ``eval.example`` (the test example ``OBJECT/EXEC`` of the categorization runs' Fig. 7;
+            null: the first).
         load_batches: ``(run_dir, fold) -> test batches`` for the ablation (default: rebuilt from each
             run's config and data).
 
@@ -39,9 +41,14 @@ def evaluate(cfg: DictConfig, load_batches: LoadTestBatches | None = None) -> di
         of the reports, as the console does).
 
     Raises:
-        FileNotFoundError: naming ``run_dir`` when it does not exist or holds no ``results.json``.
+        FileNotFoundError: naming ``run_dir`` when it does not exist or holds no ``results.json`` (or,
+            without ``run_dir``, when no ``results.json`` lies under ``outputs/`` or ``multirun/``).
     """
-    root = Path(cfg.run_dir)
+    if cfg.run_dir is None:
+        root = newest_run()
+        print(f"run_dir not given: reporting on the newest results, {root}")
+    else:
+        root = Path(cfg.run_dir)
     out = root / "report"
     if not root.is_dir():
         raise FileNotFoundError(f"run folder {root} does not exist")

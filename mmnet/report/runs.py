@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 from collections import defaultdict
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -213,6 +214,36 @@ def find_runs(root: Path | str) -> list[Run]:
         )
     runs = _with_labels([_read_run(p) for p in paths], root)
     return sorted(runs, key=lambda r: (behavior_key(r.behavior), model_key(r.model), r.label))
+
+
+RUN_ROOTS: tuple[str, ...] = ("outputs", "multirun")
+"""Where ``train.py`` writes runs (``hydra.run.dir``) and sweeps (``hydra.sweep.dir``), relative to the
+folder it runs in (``conf/train.yaml``)."""
+
+
+def newest_run(roots: Sequence[Path | str] = RUN_ROOTS) -> Path:
+    """The run or sweep whose results were written last under ``roots``: the folder of the newest
+    ``results.json`` (by modification time), or the sweep holding it when it is a job of a multirun
+    (``.hydra/hydra.yaml`` says so): the nearest folder above it with Hydra's ``multirun.yaml``, else its
+    parent (an Optuna search's folder, which has none). What ``python evaluate.py`` reports on when it is
+    not given ``run_dir``; a sweep still running is reported as far as it has gone.
+
+    Raises:
+        FileNotFoundError: naming ``roots`` when none of them holds a ``results.json``.
+    """
+    found = [(p, root) for root in map(Path, roots) if root.is_dir() for p in root.rglob("results.json")]
+    if not found:
+        raise FileNotFoundError(
+            f"no results.json under {' or '.join(f'{r}/' for r in map(str, roots))} here: give the run or "
+            "sweep folder to report on (run_dir=...)"
+        )
+    results, root = max(found, key=lambda found: found[0].stat().st_mtime)
+    run = results.parent
+    hydra = run / ".hydra" / "hydra.yaml"
+    if not hydra.is_file() or OmegaConf.select(OmegaConf.load(hydra), "hydra.mode") != "MULTIRUN":
+        return run
+    above = run.relative_to(root).parents[:-1]  # the folders between root and the run, root excluded
+    return next((root / f for f in above if (root / f / "multirun.yaml").is_file()), run.parent)
 
 
 def behavior_key(name: str) -> tuple[int, str]:

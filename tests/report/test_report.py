@@ -20,7 +20,7 @@ from sklearn.metrics import confusion_matrix, f1_score
 from mmnet.evaluate import evaluate
 from mmnet.report.combine import combine_behaviors
 from mmnet.report.over_time import accuracy_over_time
-from mmnet.report.runs import find_runs
+from mmnet.report.runs import RUN_ROOTS, find_runs, newest_run
 from mmnet.report.tables import metric_table
 from mmnet.tasks.categorize import ablation
 from mmnet.tasks.categorize.ablation import modality_ablation
@@ -375,9 +375,69 @@ def test_a_mistyped_or_missing_run_folder_is_an_error_that_writes_nothing(tmp_pa
     env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
     for args, message in (
         ([f"run_dir={tmp_path / 'typo'}"], f"Error: run folder {tmp_path / 'typo'} does not exist"),
-        ([], "Error: run_dir has no value: give it on the command line (run_dir=...)"),
+        (
+            [],
+            "Error: no results.json under outputs/ or multirun/ here: give the run or sweep folder to report"
+            " on (run_dir=...)",
+        ),
     ):
         done = run_script(REPO / "evaluate.py", *args, cwd=tmp_path, env=env)
         assert done.returncode == 1, done.stderr
         assert done.stderr.strip() == message
     assert list(tmp_path.iterdir()) == []
+
+
+def _finished(run: Path, at: float, mode: str | None = None) -> Path:
+    """A run folder whose results.json was written at ``at`` (seconds), with Hydra's mode when given."""
+    run.mkdir(parents=True)
+    if mode:
+        (run / ".hydra").mkdir()
+        (run / ".hydra" / "hydra.yaml").write_text(f"hydra:\n  mode: {mode}\n")
+    (run / "results.json").write_text("{}")
+    os.utime(run / "results.json", (at, at))
+    return run
+
+
+def test_without_run_dir_the_newest_results_are_reported_whole_sweeps_for_their_jobs(tmp_path):
+    """`newest_run` picks the newest results.json under outputs/ and multirun/; a job of a multirun stands
+    for its sweep: the nearest folder above it with multirun.yaml (a sweep whose subdir is nested), else its
+    parent (an Optuna search), never a folder above the root; a single run stands for itself."""
+    sweep = tmp_path / "multirun" / "categorize" / "synth" / "2026-12-24_02-00-00"
+    sweep.mkdir(parents=True)
+    (sweep / "multirun.yaml").write_text("hydra: {}\n")
+    _finished(sweep / "fusion" / "0_shake", at=100, mode="MULTIRUN")
+    search = tmp_path / "multirun" / "search" / "fusion_shake"
+    _finished(search / "trial_ab12", at=90, mode="MULTIRUN")
+    run = _finished(
+        tmp_path / "outputs" / "categorize" / "synth" / "fusion" / "shake" / "t", at=80, mode="RUN"
+    )
+    roots = [tmp_path / "outputs", tmp_path / "multirun"]
+    assert newest_run(roots) == sweep
+    os.utime(run / "results.json", (110, 110))
+    assert newest_run(roots) == run
+    os.utime(search / "trial_ab12" / "results.json", (120, 120))
+    assert newest_run(roots) == search
+    (tmp_path / "multirun.yaml").write_text("hydra: {}\n")  # above the roots: not a sweep of theirs
+    assert newest_run(roots) == search
+    with pytest.raises(FileNotFoundError, match="no results.json under"):
+        newest_run([tmp_path / "nothing"])
+
+
+def test_evaluate_without_run_dir_reports_on_the_newest_run_here(fake_sweep, tmp_path, monkeypatch):
+    older = tmp_path / "outputs" / "older"
+    write_fake_run(older, "tap", "vision", ["vision"], seed=9)
+    os.utime(older / "results.json", (0, 0))
+    (tmp_path / "multirun").mkdir()
+    fake_sweep.rename(tmp_path / "multirun" / "sweep")
+    for job in (tmp_path / "multirun" / "sweep").glob("*_*"):
+        (job / ".hydra").mkdir(exist_ok=True)
+        (job / ".hydra" / "hydra.yaml").write_text("hydra:\n  mode: MULTIRUN\n")
+    monkeypatch.chdir(tmp_path)
+    written = evaluate(OmegaConf.create({"run_dir": None, "ablation": False}))
+    assert {p.parent for p in written.values()} == {Path("multirun/sweep/report")}
+    assert not (older / "report").exists()
+
+
+def test_the_run_roots_are_where_train_writes_runs_and_sweeps():
+    hydra = OmegaConf.to_container(OmegaConf.load(REPO / "conf" / "train.yaml"), resolve=False)["hydra"]
+    assert (hydra["run"]["dir"].split("/")[0], hydra["sweep"]["dir"].split("/")[0]) == RUN_ROOTS
