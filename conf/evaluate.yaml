@@ -18,6 +18,14 @@ hydra:
         python evaluate.py                        # the run or sweep whose results were written last
         python evaluate.py run_dir=outputs/categorize/cy101_synth/fusion/shake/<date_time>
         python evaluate.py run_dir=multirun/categorize/cy101_synth/<date_time> ablation=false
+    template: |  # no config groups: this command has none of its own (conf/ holds train.py's)
+      ${hydra.help.header}
+      == Config ==
+      Override anything in the config (key=value)
+
+      $CONFIG
+
+      ${hydra.help.footer}
   run:
     dir: .                   # Hydra writes nothing itself: no outputs/ folder, nothing under a mistyped run_dir
   output_subdir: null

@@ -15,6 +15,14 @@ hydra:
       export.py: write a categorization checkpoint as a model file that runs without mmnet.
 
         python export.py checkpoint=<run>/fold0/checkpoints/best.ckpt format=onnx|torchscript [out=FILE]
+    template: |  # no config groups: this command has none of its own (conf/ holds train.py's)
+      ${hydra.help.header}
+      == Config ==
+      Override anything in the config (key=value)
+
+      $CONFIG
+
+      ${hydra.help.footer}
   run:
     dir: .
   output_subdir: null

@@ -27,6 +27,14 @@ hydra:
         python predict.py checkpoint=<run folder> ensemble=true recording=...    # every fold's model averaged
         python predict.py 'checkpoint=[<shake run>,<drop run>]' recording=<...>/exec_<k>   # behaviors combined
         python predict.py checkpoint=... recording=... stream=true               # estimates every 100 ms
+    template: |  # no config groups: this command has none of its own (conf/ holds train.py's)
+      ${hydra.help.header}
+      == Config ==
+      Override anything in the config (key=value)
+
+      $CONFIG
+
+      ${hydra.help.footer}
   run:
     dir: .
   output_subdir: null

@@ -179,6 +179,22 @@ def test_help_lists_the_groups_without_loading_torch():
         assert "schema" not in choices[group]
 
 
+@pytest.mark.parametrize(
+    ("script", "opening", "key"),
+    [
+        ("evaluate.py", "evaluate.py: tables and figures", "run_dir: null"),
+        ("predict.py", "predict.py: classify one recording", "checkpoint: ???"),
+        ("export.py", "export.py: write a categorization checkpoint", "format: onnx"),
+    ],
+)
+def test_the_other_entry_points_help_gives_their_usage_and_config_without_trains_groups(script, opening, key):
+    done = run_script(CONF.parent / script, "--help", cwd=CONF.parent)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith(opening)
+    assert key in done.stdout.splitlines()
+    assert "Configuration groups" not in done.stdout and "behavior:" not in done.stdout
+
+
 def test_models_follow_the_modalities_a_behavior_records(tiny_root, tmp_path):
     overrides = [
         *_tiny_overrides(tiny_root, tmp_path / "cache"),
