@@ -237,7 +237,7 @@ def newest_run(roots: Sequence[Path | str] = RUN_ROOTS) -> Path:
             f"no results.json under {' or '.join(f'{r}/' for r in map(str, roots))} here: give the run or "
             "sweep folder to report on (run_dir=...)"
         )
-    results, root = max(found, key=lambda found: found[0].stat().st_mtime)
+    results, root = max(found, key=lambda pair: pair[0].stat().st_mtime)
     run = results.parent
     hydra = run / ".hydra" / "hydra.yaml"
     if not hydra.is_file() or OmegaConf.select(OmegaConf.load(hydra), "hydra.mode") != "MULTIRUN":
