@@ -1,6 +1,7 @@
 """What the entry points (``train.py``, ``evaluate.py``, ``predict.py``, ``export.py``) share, kept light:
-it imports neither torch nor Lightning, so an entry point that imports its work inside ``main`` answers
-``--help`` and a mistyped override (which Hydra rejects before ``main`` runs) in about a second."""
+it imports neither torch nor Lightning, so an entry point that imports its work inside ``main`` answers a
+mistyped override (which Hydra rejects before ``main`` runs) in about a second, and ``--help`` in the few
+seconds Hydra takes to list the config groups."""
 
 from __future__ import annotations
 
