@@ -83,7 +83,7 @@ def triage(problems: list[Problem], on_bad: OnBad) -> list[Problem]:
 
     Raises:
         DatasetError: listing every invalid input, when ``on_bad == "error"``.
-        ValueError: for an unknown ``on_bad``.
+        ConfigError: for an unknown ``on_bad``.
     """
     if on_bad not in ("error", "skip"):
         raise ConfigError(f"data.on_bad must be 'error' or 'skip', got {on_bad!r}")
